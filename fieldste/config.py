@@ -1,0 +1,252 @@
+"""Typed configuration: frozen dataclasses loaded from YAML with strict validation.
+
+Every field is required unless it has a default in the dataclass; unknown keys, wrong types and out-of-range
+values raise :class:`ConfigError` naming the key path (``env.plume.q_mg_s``) and the allowed range. Nothing is
+silently defaulted from a file: the defaults live in the dataclasses and are documented there.
+
+The loader is generic (:func:`from_dict`) so the mission and driver configs reuse it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Dict, Optional, Tuple, Type, TypeVar
+
+import yaml
+
+T = TypeVar("T")
+
+
+class ConfigError(ValueError):
+    """A configuration value is missing, unknown, of the wrong type or out of range."""
+
+
+def rng_field(default: Any = dataclasses.MISSING, *, lo: Optional[float] = None, hi: Optional[float] = None,
+              doc: str = "") -> Any:
+    """A dataclass field with an allowed closed range ``[lo, hi]`` checked on load."""
+    meta = {"lo": lo, "hi": hi, "doc": doc}
+    if default is dataclasses.MISSING:
+        return field(metadata=meta)
+    return field(default=default, metadata=meta)
+
+
+def _range_text(lo: Optional[float], hi: Optional[float]) -> str:
+    return f"[{'-inf' if lo is None else lo}, {'inf' if hi is None else hi}]"
+
+
+def _check_number(value: Any, tp: type, path: str, meta: Dict[str, Any]) -> Any:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(f"{path}: expected {tp.__name__}, got {type(value).__name__} {value!r}")
+    if tp is int and not float(value).is_integer():
+        raise ConfigError(f"{path}: expected int, got {value!r}")
+    value = tp(value)
+    if isinstance(value, float) and not math.isfinite(value):
+        raise ConfigError(f"{path}: expected a finite number, got {value!r}")
+    lo, hi = meta.get("lo"), meta.get("hi")
+    if (lo is not None and value < lo) or (hi is not None and value > hi):
+        raise ConfigError(f"{path}: {value!r} is out of range; allowed {_range_text(lo, hi)}")
+    return value
+
+
+def _convert(value: Any, tp: Any, path: str, meta: Dict[str, Any]) -> Any:
+    origin = typing.get_origin(tp)
+    args = typing.get_args(tp)
+    if origin is typing.Union:  # Optional[X]
+        non_none = [a for a in args if a is not type(None)]
+        if value is None:
+            return None
+        return _convert(value, non_none[0], path, meta)
+    if dataclasses.is_dataclass(tp):
+        return from_dict(tp, value, path)
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{path}: expected bool (true/false), got {type(value).__name__} {value!r}")
+        return value
+    if tp in (int, float):
+        return _check_number(value, tp, path, meta)
+    if tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{path}: expected str, got {type(value).__name__} {value!r}")
+        choices = meta.get("choices")
+        if choices and value not in choices:
+            raise ConfigError(f"{path}: {value!r} is not allowed; choose one of {sorted(choices)}")
+        return value
+    if origin in (tuple, Tuple):
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{path}: expected a list, got {type(value).__name__} {value!r}")
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_convert(v, args[0], f"{path}[{i}]", meta) for i, v in enumerate(value))
+        if len(value) != len(args):
+            raise ConfigError(f"{path}: expected a list of {len(args)} values, got {len(value)}: {value!r}")
+        return tuple(_convert(v, a, f"{path}[{i}]", meta) for i, (v, a) in enumerate(zip(value, args)))
+    if origin in (dict, Dict):
+        if not isinstance(value, dict):
+            raise ConfigError(f"{path}: expected a mapping, got {type(value).__name__}")
+        return {str(k): _convert(v, args[1], f"{path}.{k}", meta) for k, v in value.items()}
+    raise ConfigError(f"{path}: unsupported type {tp!r}")  # pragma: no cover - a programming error
+
+
+def from_dict(cls: Type[T], data: Any, path: str = "") -> T:
+    """Build dataclass ``cls`` from a mapping, validating every key (see module docstring)."""
+    where = path or cls.__name__
+    if not isinstance(data, dict):
+        raise ConfigError(f"{where}: expected a mapping, got {type(data).__name__} {data!r}")
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
+    unknown = sorted(set(data) - set(fields))
+    if unknown:
+        raise ConfigError(f"{where}: unknown key(s) {unknown}; allowed keys are {sorted(fields)}")
+    kwargs = {}
+    for name, f in fields.items():
+        sub = f"{path}.{name}" if path else name
+        if name not in data:
+            if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:  # type: ignore
+                raise ConfigError(f"{sub}: missing required key")
+            continue
+        kwargs[name] = _convert(data[name], hints[name], sub, dict(f.metadata))
+    obj = cls(**kwargs)
+    post = getattr(obj, "validate", None)
+    if post is not None:
+        post(path)
+    return obj
+
+
+def to_dict(obj: Any) -> Any:
+    """Plain-data (YAML/JSON-ready) form of a config dataclass."""
+    if dataclasses.is_dataclass(obj):
+        return {f.name: to_dict(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+    if isinstance(obj, tuple):
+        return [to_dict(v) for v in obj]
+    if isinstance(obj, dict):
+        return {k: to_dict(v) for k, v in obj.items()}
+    return obj
+
+
+def load_yaml(cls: Type[T], source: "str | Path", path: str = "") -> T:
+    """Load ``cls`` from a YAML file; the error names the file as well as the key path."""
+    p = Path(source)
+    try:
+        data = yaml.safe_load(p.read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"config file not found: {p}") from None
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{p}: not valid YAML: {exc}") from None
+    try:
+        return from_dict(cls, data, path)
+    except ConfigError as exc:
+        raise ConfigError(f"{p}: {exc}") from None
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# The environment configuration (Table I)
+
+
+def _check_interval(iv: Tuple[float, float], path: str) -> None:
+    if iv[0] > iv[1]:
+        raise ConfigError(f"{path}: low {iv[0]} is greater than high {iv[1]}")
+
+
+@dataclass(frozen=True)
+class PlumeRanges:
+    """Uniform ranges the scenario parameters are drawn from (Table I). Each is ``[low, high]``."""
+
+    q_mg_s: Tuple[float, float] = rng_field(lo=0.0, doc="release rate, mg/s")
+    tau_s: Tuple[float, float] = rng_field(lo=1e-3, doc="particle lifetime, s")
+    D_m2_s: Tuple[float, float] = rng_field(lo=1e-4, doc="diffusivity, m^2/s")
+    V_m_s: Tuple[float, float] = rng_field(lo=0.0, hi=50.0, doc="mean wind speed, m/s")
+    chi_deg: Tuple[float, float] = rng_field(lo=0.0, hi=360.0, doc="wind direction, deg")
+
+    def validate(self, path: str) -> None:
+        for f in dataclasses.fields(self):
+            _check_interval(getattr(self, f.name), f"{path}.{f.name}" if path else f.name)
+        if self.q_mg_s[0] <= 0.0:
+            raise ConfigError(f"{path}.q_mg_s: low must be > 0, got {self.q_mg_s[0]}")
+
+
+@dataclass(frozen=True)
+class SensorConfig:
+    """Gaussian sensor model (eq. 3-8)."""
+
+    sigma_env: float = rng_field(lo=1e-6, doc="environmental noise std, mg/m^3 (Table I's sigma_env)")
+    beta: float = rng_field(lo=0.0, hi=10.0, doc="multiplicative sensor noise level (eq. 6)")
+    clip_at_zero: bool = False
+
+
+@dataclass(frozen=True)
+class FilterConfig:
+    """Particle filter over theta = (x_s, y_s, q_s), eq. 9-12."""
+
+    n_particles: int = rng_field(2000, lo=10, hi=1_000_000)
+    resample_threshold: float = rng_field(0.5, lo=0.0, hi=1.0, doc="resample when N_eff < this * Np")
+    mcmc_steps: int = rng_field(1, lo=0, hi=100, doc="Metropolis-Hastings sweeps after each resampling")
+    mcmc_scale: float = rng_field(2.38**2 / 3.0, lo=1e-6, hi=100.0,
+                                  doc="proposal covariance = scale * weighted particle covariance")
+    stop_std_m: float = rng_field(0.1, lo=1e-6, doc="converged when sqrt(var_x + var_y) < this (m)")
+
+
+@dataclass(frozen=True)
+class InfoConfig:
+    """Discretisation of the future measurement for eq. 19."""
+
+    n_bins: int = rng_field(30, lo=2, hi=1000, doc="inner bins; two open outer bins are added")
+    z_sigmas: float = rng_field(3.0, lo=0.0, hi=20.0, doc="edges reach this many sigma_T past the predictions")
+    high_quantile: float = rng_field(0.999, lo=0.5, hi=1.0, doc="weighted quantile of C for the top edge")
+
+
+@dataclass(frozen=True)
+class FeatureConfig:
+    """Weighted GMM belief features (eq. 13)."""
+
+    n_components: int = rng_field(3, lo=1, hi=10)
+    em_iterations: int = rng_field(5, lo=1, hi=100, doc="warm-started EM iterations per step")
+    em_iterations_cold: int = rng_field(15, lo=1, hi=200, doc="EM iterations from a k-means++ start")
+    ridge: float = rng_field(1e-4, lo=0.0, hi=1.0, doc="covariance ridge, normalised units^2")
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    """Extrinsic reward (eq. 20-23)."""
+
+    found: float = 10.0
+    out_of_bounds: float = -5.0
+    trace_floor_m2: float = rng_field(1.0, lo=1e-9, doc="tr(Cov) is floored at this before inverting (eq. 22)")
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """One search set-up: area, motion, plume ranges, sensor, filter, features and rewards."""
+
+    name: str
+    area_m: Tuple[float, float] = rng_field(lo=0.1, doc="search area width x height, m; origin at (0, 0)")
+    step_m: float = rng_field(lo=1e-3, doc="fixed step length k of eq. 14, m")
+    max_steps: int = rng_field(lo=1, hi=100_000)
+    success_radius_m: float = rng_field(1.0, lo=0.0)
+    plume: PlumeRanges = field(default_factory=PlumeRanges)
+    sensor: SensorConfig = field(default_factory=SensorConfig)
+    filter: FilterConfig = field(default_factory=FilterConfig)
+    info: InfoConfig = field(default_factory=InfoConfig)
+    features: FeatureConfig = field(default_factory=FeatureConfig)
+    reward: RewardConfig = field(default_factory=RewardConfig)
+
+    def validate(self, path: str) -> None:
+        if self.step_m >= min(self.area_m):
+            raise ConfigError(f"{path + '.' if path else ''}step_m: {self.step_m} must be smaller than the area")
+
+
+ENV_NAMES = ("env1", "env2", "lab")
+CONFIG_DIR = Path(__file__).resolve().parent / "configs"
+
+
+def load_env_config(name_or_path: str) -> EnvConfig:
+    """Load a named embedded config (``env1``, ``env2``, ``lab``) or a YAML file path."""
+    if name_or_path in ENV_NAMES:
+        text = (CONFIG_DIR / f"{name_or_path}.yaml").read_text()
+        return from_dict(EnvConfig, yaml.safe_load(text))
+    p = Path(name_or_path)
+    if not p.exists():
+        raise ConfigError(f"unknown env {name_or_path!r}: not one of {list(ENV_NAMES)} and no such file")
+    return load_yaml(EnvConfig, p)

@@ -1,0 +1,29 @@
+"""Shared fixtures: thread-leak guard and the --hw-* options that rerun driver checks on real hardware."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import pytest
+
+
+def pytest_addoption(parser):
+    parser.addoption("--hw-limo", default=None, help="serial URL of a real Limo base (e.g. /dev/ttyTHS0)")
+    parser.addoption("--hw-scd30", default=None, help="serial URL of a real SCD30 (e.g. /dev/scd30)")
+    parser.addoption("--hw-zenoh", default=None, help="Zenoh endpoint of a real FAST-LIO2 bridge (tcp/IP:7447)")
+
+
+@pytest.fixture(autouse=True)
+def no_leaked_threads():
+    """Fail a test that leaves a thread running (reader threads and Zenoh callbacks leak easily)."""
+    before = set(threading.enumerate())
+    yield
+    deadline = time.monotonic() + 2.0
+    while True:
+        leaked = [t for t in threading.enumerate() if t not in before and t.is_alive() and not t.daemon
+                  or (t not in before and t.is_alive() and t.name.startswith("fieldste"))]
+        if not leaked or time.monotonic() > deadline:
+            break
+        time.sleep(0.02)
+    assert not leaked, f"test leaked threads: {[t.name for t in leaked]}"
