@@ -195,6 +195,8 @@ class InfoConfig:
     n_bins: int = rng_field(30, lo=2, hi=1000, doc="inner bins; two open outer bins are added")
     z_sigmas: float = rng_field(3.0, lo=0.0, hi=20.0, doc="edges reach this many sigma_T past the predictions")
     high_quantile: float = rng_field(0.999, lo=0.5, hi=1.0, doc="weighted quantile of C for the top edge")
+    n_particles: int = rng_field(500, lo=0, hi=1_000_000,
+                                 doc="systematic subsample the information terms use; 0 = all particles")
 
 
 @dataclass(frozen=True)
@@ -233,6 +235,9 @@ class EnvConfig:
     reward: RewardConfig = field(default_factory=RewardConfig)
 
     def validate(self, path: str) -> None:
+        if self.features.em_iterations_cold < self.features.em_iterations:
+            raise ConfigError(f"{path + '.' if path else ''}features.em_iterations_cold: must be >= em_iterations "
+                              f"({self.features.em_iterations}), got {self.features.em_iterations_cold}")
         if self.step_m >= min(self.area_m):
             raise ConfigError(f"{path + '.' if path else ''}step_m: {self.step_m} must be smaller than the area")
 

@@ -1,0 +1,199 @@
+"""Source-term-estimation environments with the Gymnasium API.
+
+:class:`BatchSTEEnv` steps B scenarios in lockstep on arrays shaped ``(B, Np, ...)`` with same-step auto-reset
+(the vector-env convention: a finished environment's last observation and outcome are in ``info["final_obs"]``
+and ``info["final_*"]``, and the returned observation is the first of its next episode). :class:`STEEnv` is the
+single-environment ``gymnasium.Env`` on the same functions (``B = 1``, no auto-reset).
+
+One step (docs/conventions.md): heading a_t (radians, wrapped) -> r_{t+1} = r_t + k (cos a, sin a) (eq. 14);
+the step reward is computed on the belief the action was chosen on: I(r_{t+1}) (eq. 19) + d / max(tr Cov_xy,
+floor) with d = -|r_hat_s - r_{t+1}| (eq. 20, 22); leaving the area ends the episode with -5; otherwise the agent
+moves, measures, and the filter updates; convergence (std_xy < stop_std_m) ends it, with +10 when the estimate is
+within the success radius (eq. 23). ``terminated`` = converged or out of bounds; ``truncated`` = step limit.
+
+Observation: the belief features of :mod:`fieldste.features` (``10 K + 5`` floats). Action: ``Box(-pi, pi, (1,))``;
+any value is accepted and wraps modulo 2 pi.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Dict, List, Optional, Sequence
+
+import numpy as np
+
+from fieldste.config import EnvConfig, load_env_config
+from fieldste.episode import inside_area, next_position, outcome
+from fieldste.features import BeliefFeatures, feature_size
+from fieldste.filter import (PlumeParams, init_state, predict, reset_rows, resample_move, std_xy, update,
+                             weighted_mean_cov)
+from fieldste.information import mutual_information, subsample
+from fieldste.rewards import active_perception_reward, distance_term, extrinsic_reward
+from fieldste.scenarios import Scenario, sample_scenario
+from fieldste.sensor import sample_measurement
+
+try:  # gymnasium is a training/test dependency, not a runtime one
+    import gymnasium as gym
+    from gymnasium import spaces
+except ImportError:  # pragma: no cover
+    gym = None
+    spaces = None
+
+
+class BatchSTEEnv:
+    """B environments in lockstep. ``scenarios`` (optional) are used in order, cycling; else drawn from the seed."""
+
+    def __init__(self, cfg: "EnvConfig | str", batch_size: int, seed: int = 0,
+                 scenarios: Optional[Sequence[Scenario]] = None, autoreset: bool = True):
+        self.cfg = load_env_config(cfg) if isinstance(cfg, str) else cfg
+        if batch_size < 1:
+            raise ValueError(f"batch_size must be >= 1, got {batch_size}")
+        self.batch = batch_size
+        self.autoreset = autoreset
+        self.obs_size = feature_size(self.cfg.features.n_components)
+        self._scenarios = list(scenarios) if scenarios else None
+        self._seed(seed)
+
+    def _seed(self, seed: int) -> None:
+        self.rng = np.random.default_rng(seed)
+        self._next_scenario = 0
+        self.features = BeliefFeatures(self.cfg, self.batch, self.rng)
+        self.state = init_state(self.cfg, self.batch, self.rng)
+
+    # --------------------------------------------------------------------------------------------- episodes
+    def _draw(self) -> Scenario:
+        if self._scenarios is None:
+            return sample_scenario(self.cfg, self.rng)
+        sc = self._scenarios[self._next_scenario % len(self._scenarios)]
+        self._next_scenario += 1
+        return sc
+
+    def _measure(self, b: int) -> float:
+        s = self.cfg.sensor
+        c = self.scenarios[b].concentration(*self.pos[b])
+        return float(sample_measurement(c, s.sigma_env, s.beta, self.noise[b], s.clip_at_zero))
+
+    def _start(self, rows: np.ndarray, scenarios: Optional[List[Scenario]] = None) -> None:
+        """Begin new episodes in ``rows``: scenario, filter, first measurement at the start position."""
+        for j, b in enumerate(rows):
+            sc = scenarios[j] if scenarios is not None else self._draw()
+            self.scenarios[b] = sc
+            self.noise[b] = np.random.default_rng(sc.seed)
+            self.pos[b] = sc.start_xy_m
+            self.source[b] = sc.source_xy_m
+            self.plume.set(b, PlumeParams.from_scenarios([sc]))
+        self.steps[rows] = 0
+        reset_rows(self.state, rows, self.cfg, self.rng)
+        self.features.reset(rows)
+        z = np.array([self._measure(b) for b in rows])
+        update(self.state, self.pos[rows], z, self.plume, self.cfg.sensor, rows)
+        resample_move(self.state, self.plume, self.cfg, self.rng, rows)
+        self.mean[rows], self.cov[rows] = weighted_mean_cov(self.state.theta[rows], self.state.logw[rows])
+
+    def reset(self, seed: Optional[int] = None, scenarios: Optional[Sequence[Scenario]] = None):
+        """Start all B episodes. Returns ``(obs (B, F), info)``."""
+        if seed is not None:
+            self._seed(seed)
+        b = self.batch
+        self.scenarios: List[Optional[Scenario]] = [None] * b
+        self.noise: List[Optional[np.random.Generator]] = [None] * b
+        self.pos = np.zeros((b, 2))
+        self.source = np.zeros((b, 2))
+        self.steps = np.zeros(b, dtype=np.int64)
+        self.plume = PlumeParams(np.ones(b), np.ones(b), np.zeros(b), np.zeros(b))
+        self.mean = np.zeros((b, 3))
+        self.cov = np.zeros((b, 3, 3))
+        rows = np.arange(b)
+        self._start(rows, list(scenarios) if scenarios is not None else None)
+        obs = self.features(self.state.theta, self.state.logw, self.pos)
+        return obs, {"scenario": list(self.scenarios)}
+
+    # --------------------------------------------------------------------------------------------- step
+    def step_reward_terms(self, new_xy: np.ndarray) -> Dict[str, np.ndarray]:
+        """Eq. 19-22 for moving to ``new_xy (B, 2)``, on the current belief."""
+        theta, logw = subsample(self.state.theta, self.state.logw, self.cfg.info.n_particles)
+        c = predict(theta, new_xy[:, None, :], self.plume)
+        mi = mutual_information(c, logw, self.cfg.sensor, self.cfg.info)[:, 0]
+        d = distance_term(self.mean[:, :2], new_xy)
+        trace = self.cov[:, 0, 0] + self.cov[:, 1, 1]
+        return {"mi": mi, "distance": d, "trace_xy": trace,
+                "step_reward": active_perception_reward(mi, trace, d, self.cfg.reward)}
+
+    def step(self, actions):
+        cfg = self.cfg
+        a = np.asarray(actions, float).reshape(self.batch)
+        new = next_position(self.pos, a, cfg.step_m)
+        terms = self.step_reward_terms(new)
+        oob = ~inside_area(new, cfg.area_m)
+        moved = np.nonzero(~oob)[0]
+        self.pos[moved] = new[moved]
+        if moved.size:
+            z = np.array([self._measure(b) for b in moved])
+            update(self.state, self.pos[moved], z, self.plume, cfg.sensor, moved)
+            resample_move(self.state, self.plume, cfg, self.rng, moved)
+        self.mean, self.cov = weighted_mean_cov(self.state.theta, self.state.logw)
+        self.steps += 1
+        std = std_xy(self.cov)
+        error = np.linalg.norm(self.mean[:, :2] - self.source, axis=1)
+        converged = (std < cfg.filter.stop_std_m) & ~oob
+        found = converged & (error <= cfg.success_radius_m)
+        terminated = converged | oob
+        truncated = (self.steps >= cfg.max_steps) & ~terminated
+        reward = extrinsic_reward(terms["step_reward"], found, oob, cfg.reward)
+        obs = self.features(self.state.theta, self.state.logw, self.pos)
+        done = terminated | truncated
+        info: Dict[str, Any] = dict(terms)
+        info.update(std_xy_m=std, error_m=error, converged=converged, out_of_bounds=oob, found=found,
+                    steps=self.steps.copy(), estimate_xyq=self.mean.copy())
+        rows = np.nonzero(done)[0]
+        info["done_rows"] = rows
+        if rows.size:
+            res = [outcome(bool(oob[b]), bool(converged[b]), float(error[b]), cfg.success_radius_m) for b in rows]
+            info["final_success"] = np.array([r[0] for r in res], bool)
+            info["final_failure"] = [r[1] for r in res]
+            info["final_steps"] = self.steps[rows].copy()
+            info["final_travel_m"] = self.steps[rows] * cfg.step_m
+            info["final_error_m"] = error[rows]
+            info["final_obs"] = obs[rows].copy()
+            if self.autoreset:
+                self._start(rows)
+                obs[rows] = self.features(self.state.theta[rows], self.state.logw[rows], self.pos[rows], rows)
+        return obs, reward.astype(np.float64), terminated, truncated, info
+
+
+_EnvBase = gym.Env if gym is not None else object
+
+
+class STEEnv(_EnvBase):  # type: ignore[misc, valid-type]
+    """A single STE environment (``gymnasium.Env``) on the batched functions."""
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, cfg: "EnvConfig | str" = "env1", scenario: Optional[Scenario] = None):
+        if gym is None:  # pragma: no cover
+            raise ImportError("STEEnv needs gymnasium: pip install 'fieldste[dev]'")
+        self._inner = BatchSTEEnv(cfg, 1, seed=0, autoreset=False)
+        self.cfg = self._inner.cfg
+        self.render_mode = None
+        self._scenario = scenario
+        self.observation_space = spaces.Box(-1.0, 1.0, (self._inner.obs_size,), np.float32)
+        self.action_space = spaces.Box(-np.pi, np.pi, (1,), np.float32)
+
+    def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
+        super().reset(seed=seed)
+        if seed is None and getattr(self, "_started", False) is False:
+            seed = 0
+        sc = (options or {}).get("scenario", self._scenario)
+        if seed is not None:
+            self._inner._seed(seed)
+        obs, info = self._inner.reset(scenarios=[sc] if sc is not None else None)
+        self._started = True
+        return obs[0], {"scenario": info["scenario"][0]}
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self._inner.step(np.asarray(action, float).reshape(1))
+        one = {k: (v[0] if isinstance(v, np.ndarray) and v.shape[:1] == (1,) else v) for k, v in info.items()
+               if not k.startswith("final_") and k != "done_rows"}
+        if info["done_rows"].size:
+            one["success"] = bool(info["final_success"][0])
+            one["failure"] = info["final_failure"][0]
+        return obs[0], float(reward[0]), bool(terminated[0]), bool(truncated[0]), one

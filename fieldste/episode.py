@@ -1,0 +1,41 @@
+"""What one step of a search does to the agent, shared by the environments, the evaluation and the mission:
+the heading action (eq. 14), the area bounds, and the episode outcome.
+
+Heading convention: radians, counter-clockwise from +x; any real number is accepted and wraps modulo 2 pi.
+Outcome (docs/conventions.md, "Episode end"): an episode ends when the filter converges (terminated), the agent
+would leave the area (terminated, ``out_of_bounds``), or after ``max_steps`` moves (truncated). Success means the
+estimate lies within ``success_radius_m`` of the true source when the episode ends (never after leaving the area);
+a failure is ``out_of_bounds``, ``wrong_estimate`` (ended by convergence, estimate too far) or ``timeout``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+FAILURES = ("timeout", "out_of_bounds", "wrong_estimate")
+
+
+def wrap_angle(a):
+    """Wrap to (-pi, pi]."""
+    return np.pi - np.mod(np.pi - np.asarray(a, float), 2.0 * np.pi)
+
+
+def next_position(position_xy: np.ndarray, heading_rad, step_m: float) -> np.ndarray:
+    """Eq. 14: r_{t+1} = r_t + k (cos a, sin a). Broadcasts over leading axes."""
+    h = np.asarray(heading_rad, float)
+    return np.asarray(position_xy, float) + step_m * np.stack([np.cos(h), np.sin(h)], axis=-1)
+
+
+def inside_area(xy: np.ndarray, area_m) -> np.ndarray:
+    """True where ``xy (..., 2)`` lies in [0, W] x [0, H]."""
+    xy = np.asarray(xy)
+    return (xy[..., 0] >= 0) & (xy[..., 0] <= area_m[0]) & (xy[..., 1] >= 0) & (xy[..., 1] <= area_m[1])
+
+
+def outcome(out_of_bounds: bool, converged: bool, error_m: float, success_radius_m: float):
+    """(success, failure) at the end of an episode; failure is None on success."""
+    if out_of_bounds:
+        return False, "out_of_bounds"
+    if error_m <= success_radius_m:
+        return True, None
+    return False, "wrong_estimate" if converged else "timeout"

@@ -1,0 +1,201 @@
+"""Evaluation harness: success rate, mean travel distance and decision time (the columns of Table IV).
+
+Each episode is reproducible on its own: the measurement noise comes from the scenario's ``seed``, the filter's
+randomness from ``(seed, episode index)``; so the same seed gives the same JSON (timings aside) with any number of
+workers. Decision time is measured per step from receiving the measurement to the next heading (filter update,
+resample + move and the policy's decision included).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from typing import Dict, List, Optional, Sequence
+
+import numpy as np
+
+from fieldste.config import EnvConfig, load_env_config
+from fieldste.episode import FAILURES, inside_area, next_position, outcome
+from fieldste.filter import ParticleFilter
+from fieldste.policies import Policy, make_policy
+from fieldste.scenarios import Scenario, generate_scenarios, read_scenarios
+from fieldste.sensor import sample_measurement
+
+PAPER_TABLE_IV = {  # method: (env1 SR %, env1 MTD m, env2 SR %, env2 MTD m)
+    "infotaxis": (87.6, 155.6, 83.0, 169.0),
+    "entrotaxis": (85.4, 142.3, 82.7, 149.2),
+    "PC-DQN": (82.3, 100.5, 78.5, 112.4),
+    "MVG-RDDPG": (90.6, 91.8, 84.0, 98.4),
+    "AID-RL": (73.9, 120.4, 63.4, 138.2),
+    "Lee et al.": (91.6, 95.8, 86.0, 100.4),
+    "CIG-SAC": (98.3, 80.2, 95.0, 86.2),
+}
+
+
+def filter_rng(seed: int, index: int) -> np.random.Generator:
+    return np.random.default_rng([seed, index])
+
+
+def run_episode(cfg: EnvConfig, scenario: Scenario, policy: Policy, rng: np.random.Generator) -> Dict:
+    """One search from ``scenario.start_xy_m`` until convergence, leaving the area or ``cfg.max_steps`` moves."""
+    noise = np.random.default_rng(scenario.seed)
+    sens = cfg.sensor
+    pf = ParticleFilter.for_scenario(cfg, scenario, rng)
+    policy.reset()
+    pos = np.array(scenario.start_xy_m, float)
+    z = float(sample_measurement(scenario.concentration(*pos), sens.sigma_env, sens.beta, noise, sens.clip_at_zero))
+    steps, oob, decision_ms = 0, False, []
+    while True:
+        t0 = time.perf_counter()
+        pf.update(pos[0], pos[1], z)
+        if pf.converged or steps >= cfg.max_steps:
+            break
+        heading = policy.act(pf, pos)
+        decision_ms.append((time.perf_counter() - t0) * 1e3)
+        new = next_position(pos, heading, cfg.step_m)
+        steps += 1
+        if not inside_area(new, cfg.area_m):
+            oob = True
+            break
+        pos = new
+        z = float(sample_measurement(scenario.concentration(*pos), sens.sigma_env, sens.beta, noise,
+                                     sens.clip_at_zero))
+    est = pf.estimate()
+    error = float(math.hypot(est.mean_xyq[0] - scenario.source_xy_m[0], est.mean_xyq[1] - scenario.source_xy_m[1]))
+    converged = pf.converged and not oob
+    success, failure = outcome(oob, converged, error, cfg.success_radius_m)
+    return {
+        "scenario": json.loads(scenario.to_json()),
+        "success": success,
+        "failure": failure,
+        "converged": converged,
+        "steps": steps,
+        "travel_m": steps * cfg.step_m,
+        "estimate_xyq": [float(v) for v in est.mean_xyq],
+        "std_xy_m": est.std_xy_m,
+        "error_m": error,
+        "decision_ms": decision_ms,
+    }
+
+
+def _run_chunk(args) -> List[Dict]:
+    env, policy_name, policy_kwargs, seed, items = args
+    try:
+        from threadpoolctl import threadpool_limits
+        limiter = threadpool_limits(1)
+    except ImportError:  # pragma: no cover - threadpoolctl ships with scikit-learn
+        limiter = None
+    cfg = load_env_config(env) if isinstance(env, str) else env
+    policy = make_policy(policy_name, cfg, **policy_kwargs)
+    out = []
+    for index, sc in items:
+        r = run_episode(cfg, sc, policy, filter_rng(seed, index))
+        r["index"] = index
+        out.append(r)
+    del limiter
+    return out
+
+
+def _progress(done: int, total: int, t0: float, succ: int) -> None:
+    frac = done / total
+    bar = "#" * int(30 * frac) + "-" * (30 - int(30 * frac))
+    el = time.monotonic() - t0
+    eta = el / frac - el if frac > 0 else float("nan")
+    sys.stderr.write(f"\r[{bar}] {done}/{total} success {succ / max(done, 1):.1%} "
+                     f"elapsed {el:.0f}s eta {eta:.0f}s")
+    if done == total:
+        sys.stderr.write("\n")
+    sys.stderr.flush()
+
+
+def evaluate(env: str, policy: str, scenarios: Sequence[Scenario], seed: int, workers: int = 1,
+             policy_kwargs: Optional[Dict] = None, progress: bool = True, chunk: int = 5) -> Dict:
+    """Run every scenario with ``policy`` and summarise as the JSON of the evaluation CLI."""
+    policy_kwargs = policy_kwargs or {}
+    cfg = load_env_config(env)
+    for i, sc in enumerate(scenarios):
+        sc.check_inside(cfg, f"scenario {i}")
+    make_policy(policy, cfg, **policy_kwargs)  # fail fast on a bad name
+    items = list(enumerate(scenarios))
+    chunks = [(env, policy, policy_kwargs, seed, items[i:i + chunk]) for i in range(0, len(items), chunk)]
+    results: List[Dict] = []
+    t0 = time.monotonic()
+    succ = 0
+    if workers <= 1:
+        mapped = map(_run_chunk, chunks)
+        pool = None
+    else:
+        pool = ProcessPoolExecutor(max_workers=workers)
+        mapped = pool.map(_run_chunk, chunks)
+    try:
+        for rs in mapped:
+            results.extend(rs)
+            succ += sum(r["success"] for r in rs)
+            if progress:
+                _progress(len(results), len(items), t0, succ)
+    finally:
+        if pool is not None:
+            pool.shutdown()
+    results.sort(key=lambda r: r["index"])
+    return summarise(env, policy, seed, results)
+
+
+def summarise(env: str, policy: str, seed: int, results: List[Dict]) -> Dict:
+    n = len(results)
+    ok = [r for r in results if r["success"]]
+    times = np.array([t for r in results for t in r["decision_ms"]] or [float("nan")])
+    detail = []
+    for r in results:
+        d = {k: r[k] for k in ("index", "scenario", "success", "failure", "converged", "steps", "travel_m",
+                               "estimate_xyq", "std_xy_m", "error_m")}
+        d["decision_ms_median"] = float(np.median(r["decision_ms"])) if r["decision_ms"] else None
+        detail.append(d)
+    return {
+        "env": env,
+        "policy": policy,
+        "episodes": n,
+        "seed": seed,
+        "success_rate": len(ok) / n if n else 0.0,
+        "mean_travel_distance_m": float(np.mean([r["travel_m"] for r in ok])) if ok else None,
+        "mean_steps": float(np.mean([r["steps"] for r in results])) if n else None,
+        "failures": {f: sum(r["failure"] == f for r in results) for f in FAILURES},
+        "decision_ms": {"median": float(np.nanmedian(times)), "p95": float(np.nanpercentile(times, 95))},
+        "episodes_detail": detail,
+    }
+
+
+def format_table(summary: Dict) -> str:
+    """The summary in the form of the paper's Table IV, with the paper's row for the same method beside it."""
+    env = summary["env"]
+    col = {"env1": 0, "env2": 2}.get(env)
+    mtd = summary["mean_travel_distance_m"]
+    rows = [("Method", "SR (%)", "MTD (m)", "mean steps", "decision ms (median / p95)"),
+            (f"{summary['policy']} (this run)", f"{100 * summary['success_rate']:.1f}",
+             "-" if mtd is None else f"{mtd:.1f}", f"{summary['mean_steps']:.1f}",
+             f"{summary['decision_ms']['median']:.2f} / {summary['decision_ms']['p95']:.2f}")]
+    paper = PAPER_TABLE_IV.get(summary["policy"])
+    if paper is not None and col is not None:
+        rows.append((f"{summary['policy']} (paper, Table IV)", f"{paper[col]:.1f}", f"{paper[col + 1]:.1f}", "-",
+                     "-"))
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    lines = [f"{env}: {summary['episodes']} episodes, seed {summary['seed']}"]
+    for j, r in enumerate(rows):
+        lines.append("| " + " | ".join(c.ljust(w) for c, w in zip(r, widths)) + " |")
+        if j == 0:
+            lines.append("|" + "|".join("-" * (w + 2) for w in widths) + "|")
+    f = summary["failures"]
+    lines.append("failures: " + ", ".join(f"{k} {v}" for k, v in f.items()))
+    return "\n".join(lines)
+
+
+def load_scenarios_for(env: str, n: int, seed: int, scenarios_file: Optional[str]) -> List[Scenario]:
+    if scenarios_file:
+        scs = read_scenarios(scenarios_file)
+        return scs[:n] if n else scs
+    return generate_scenarios(load_env_config(env), n, seed)
+
+
+__all__ = ["run_episode", "evaluate", "summarise", "format_table", "load_scenarios_for"]

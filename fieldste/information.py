@@ -1,0 +1,113 @@
+"""Mutual information of the next measurement (eq. 19) and the predictive entropy (entrotaxis), batched.
+
+The future reading z is discretised into ``n_bins`` inner bins plus two open outer bins, so every particle's row
+P(b | i) sums to one (docs/conventions.md, "Discretised measurement"):
+
+- edges are uniform in ``asinh(z / z0)`` with ``z0 = sigma_env / beta`` (noise is about ``beta`` in that
+  coordinate for every C, so bins are about equally informative), from a low edge (``-z_sigmas * sigma_env``; 0 for
+  a sensor that clips at zero, whose lower open bin is then exactly the censored mass at 0) to a high edge
+  (the weighted ``high_quantile`` of the predicted C plus ``z_sigmas`` sigma_T there);
+- P(b | i) = Phi((e_{b+1} - C_i) / s_i) - Phi((e_b - C_i) / s_i), taken on the upper tail where that is more
+  accurate;
+- I = sum_b sum_i w_i P(b|i) [log P(b|i) - log P(b)],  P(b) = sum_i w_i P(b|i)  (= H(w) - E_b H(w | b)),
+  with log-weights in and logs of the probabilities (0 log 0 = 0).
+
+Shapes: ``c (B, C, Np)`` predictions at C candidate positions, ``logw (B, Np)``; results ``(B, C)``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.special import ndtr
+
+from fieldste.config import InfoConfig, SensorConfig
+from fieldste.sensor import sigma_total
+
+_MIN_BETA = 0.05
+
+
+def _weighted_quantile(values: np.ndarray, w: np.ndarray, q: float) -> np.ndarray:
+    """Per-row weighted quantile of ``values (B, N)`` with weights ``w (B, N)`` summing to one."""
+    order = np.argsort(values, axis=1)
+    v = np.take_along_axis(values, order, axis=1)
+    cw = np.cumsum(np.take_along_axis(w, order, axis=1), axis=1)
+    k = np.minimum((cw < q * cw[:, -1:]).sum(axis=1), values.shape[1] - 1)
+    return v[np.arange(values.shape[0]), k]
+
+
+def bin_edges(c: np.ndarray, logw: np.ndarray, sensor: SensorConfig, info: InfoConfig) -> np.ndarray:
+    """Inner bin edges ``(B, n_bins + 1)`` shared by all candidates of one decision."""
+    w = np.exp(logw)
+    cmax = c.max(axis=1)                                              # (B, Np): the highest over candidates
+    top = _weighted_quantile(cmax, w, info.high_quantile)
+    z_hi = top + info.z_sigmas * sigma_total(top, sensor.sigma_env, sensor.beta)
+    z_lo = 0.0 if sensor.clip_at_zero else -info.z_sigmas * sensor.sigma_env
+    z0 = sensor.sigma_env / max(sensor.beta, _MIN_BETA)
+    u_lo = np.arcsinh(z_lo / z0)
+    u_hi = np.arcsinh(np.maximum(z_hi, z_lo + 1e-9) / z0)
+    t = np.linspace(0.0, 1.0, info.n_bins + 1)
+    return np.sinh(u_lo + (u_hi - u_lo)[:, None] * t[None, :]) * z0
+
+
+def bin_probabilities(c: np.ndarray, edges: np.ndarray, sensor: SensorConfig) -> np.ndarray:
+    """P(b | i) for every candidate and particle: ``(B, C, Np, n_bins + 2)``; each row sums to one.
+
+    One normal-CDF pass: ``t = Phi(-|u|)`` is the small tail at each edge, and each bin's mass is a difference of
+    small tails (both edges on one side of the mean) or one minus two tails (edges straddle the mean)."""
+    s = sigma_total(c, sensor.sigma_env, sensor.beta)[..., None]
+    u = (edges[:, None, None, :] - c[..., None]) / s                 # (B, C, Np, n_bins + 1)
+    above = u > 0
+    t = ndtr(-np.abs(u))
+    b, k, n, m = u.shape
+    p = np.empty((b, k, n, m + 1))
+    p[..., 0] = np.where(above[..., 0], 1.0 - t[..., 0], t[..., 0])
+    p[..., -1] = np.where(above[..., -1], t[..., -1], 1.0 - t[..., -1])
+    t0, t1 = t[..., :-1], t[..., 1:]
+    p[..., 1:-1] = np.where(above[..., :-1], t0 - t1, np.where(above[..., 1:], 1.0 - t0 - t1, t1 - t0))
+    np.maximum(p, 0.0, out=p)
+    return p
+
+
+def subsample(theta: np.ndarray, logw: np.ndarray, m: int):
+    """Deterministic systematic subsample of ``m`` equally weighted particles per environment (``m <= 0`` or
+    ``m >= Np`` keeps all). The information terms are evaluated on it: every candidate of a decision sees the
+    same subsample, so comparisons between candidates stay consistent."""
+    b, n = logw.shape
+    if m <= 0 or m >= n:
+        return theta, logw
+    cdf = np.cumsum(np.exp(logw), axis=1)
+    cdf /= cdf[:, -1:]
+    u = (np.arange(m) + 0.5) / m
+    idx = np.minimum(np.stack([np.searchsorted(row, u, side="right") for row in cdf]), n - 1)
+    return np.take_along_axis(theta, idx[..., None], axis=1), np.full((b, m), -np.log(m))
+
+
+def _xlogx(p: np.ndarray) -> np.ndarray:
+    return p * np.log(np.maximum(p, 1e-300))
+
+
+def mutual_information_from_probs(p: np.ndarray, logw: np.ndarray) -> np.ndarray:
+    """Eq. 19 from bin probabilities ``p (B, C, Np, M)``: I = H(P(b)) - sum_i w_i H(P(b | i)), in nats."""
+    w = np.exp(logw)[:, None, :]                                      # (B, 1, Np)
+    pb = np.einsum("bn,bknm->bkm", w[:, 0], p)
+    h_pred = -_xlogx(pb).sum(axis=-1)
+    h_cond = -np.einsum("bkn,bkn->bk", np.broadcast_to(w, p.shape[:3]), _xlogx(p).sum(axis=-1))
+    return np.maximum(h_pred - h_cond, 0.0)
+
+
+def predictive_entropy_from_probs(p: np.ndarray, logw: np.ndarray) -> np.ndarray:
+    """Entrotaxis: H(P(b)) of the predictive measurement distribution, in nats."""
+    pb = np.einsum("bn,bknm->bkm", np.exp(logw), p)
+    return -_xlogx(pb).sum(axis=-1)
+
+
+def mutual_information(c: np.ndarray, logw: np.ndarray, sensor: SensorConfig, info: InfoConfig) -> np.ndarray:
+    """Eq. 19 at each candidate: ``c (B, C, Np)`` predictions, ``logw (B, Np)`` -> ``(B, C)`` nats."""
+    p = bin_probabilities(c, bin_edges(c, logw, sensor, info), sensor)
+    return mutual_information_from_probs(p, logw)
+
+
+def predictive_entropy(c: np.ndarray, logw: np.ndarray, sensor: SensorConfig, info: InfoConfig) -> np.ndarray:
+    """Entropy of the predictive distribution of the binned reading at each candidate -> ``(B, C)`` nats."""
+    p = bin_probabilities(c, bin_edges(c, logw, sensor, info), sensor)
+    return predictive_entropy_from_probs(p, logw)
