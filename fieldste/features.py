@@ -6,6 +6,9 @@ covariances positive definite; a component whose mass collapses is re-seeded (we
 fit of an episode starts from weighted k-means++ and runs ``em_iterations_cold``; later steps warm-start from the
 previous mixture and run ``em_iterations``.
 
+The mixture is fitted to a deterministic systematic subsample of ``n_particles`` particles (all with 0), which
+represents the same weighted distribution at a quarter of the cost.
+
 The state vector (docs/conventions.md, "Belief features"): particles are normalised to
 ``u = (x_s / W, y_s / H, q_s / q_max)``; components are sorted by weight (descending, ties by mean x) so the state
 does not depend on EM's ordering; per component ``[mean (3), std (3), correlation xy, xq, yq (3), weight (1)]``,
@@ -19,9 +22,10 @@ from dataclasses import dataclass
 from typing import Optional
 
 import numpy as np
-from scipy.special import logsumexp
 
 from fieldste.config import EnvConfig
+from fieldste.information import subsample
+from fieldste.numerics import logsumexp
 
 _DIM = 3
 _PAIRS = ((0, 1), (0, 2), (1, 2))
@@ -69,7 +73,7 @@ def _log_gauss(u: np.ndarray, mix: Mixture) -> np.ndarray:
     prec = np.linalg.inv(mix.covs)
     _, logdet = np.linalg.slogdet(mix.covs)
     d = u[:, None, :, :] - mix.means[:, :, None, :]
-    maha = np.einsum("bkni,bkij,bknj->bkn", d, prec, d)
+    maha = ((d @ prec) * d).sum(axis=-1)
     return -0.5 * (maha + logdet[..., None] + _DIM * np.log(2.0 * np.pi))
 
 
@@ -85,9 +89,9 @@ def em(u: np.ndarray, w: np.ndarray, mix: Mixture, iterations: int, ridge: float
         wr = resp * w[:, None, :]
         nk = wr.sum(axis=2)                                                  # (B, K)
         safe = np.maximum(nk, 1e-12)
-        means = np.einsum("bkn,bni->bki", wr, u) / safe[..., None]
+        means = (wr @ u) / safe[..., None]
         d = u[:, None, :, :] - means[:, :, None, :]
-        covs = np.einsum("bkn,bkni,bknj->bkij", wr, d, d) / safe[..., None, None] + eye
+        covs = ((d * wr[..., None]).swapaxes(-1, -2) @ d) / safe[..., None, None] + eye
         mix = Mixture(nk / nk.sum(axis=1, keepdims=True), means, covs)
         collapsed = nk < 1e-4
         if collapsed.any():
@@ -151,6 +155,7 @@ class BeliefFeatures:
         the environments ``rows`` (all ``batch`` environments by default)."""
         fc = self.cfg.features
         rows = np.arange(self.batch) if rows is None else np.asarray(rows)
+        theta, logw = subsample(theta, logw, fc.n_particles)
         u = normalise_particles(theta, self.cfg)
         w = np.exp(logw)
         w /= w.sum(axis=1, keepdims=True)

@@ -18,9 +18,9 @@ from dataclasses import dataclass
 from typing import Optional, Tuple
 
 import numpy as np
-from scipy.special import logsumexp
 
-from fieldste.config import EnvConfig, FilterConfig, SensorConfig
+from fieldste.config import EnvConfig, SensorConfig
+from fieldste.numerics import logsumexp
 from fieldste.plume import concentration
 from fieldste.sensor import log_likelihood
 

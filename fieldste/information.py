@@ -63,8 +63,8 @@ def bin_probabilities(c: np.ndarray, edges: np.ndarray, sensor: SensorConfig) ->
     p[..., 0] = np.where(above[..., 0], 1.0 - t[..., 0], t[..., 0])
     p[..., -1] = np.where(above[..., -1], t[..., -1], 1.0 - t[..., -1])
     t0, t1 = t[..., :-1], t[..., 1:]
-    p[..., 1:-1] = np.where(above[..., :-1], t0 - t1, np.where(above[..., 1:], 1.0 - t0 - t1, t1 - t0))
-    np.maximum(p, 0.0, out=p)
+    straddle = above[..., 1:] & ~above[..., :-1]
+    p[..., 1:-1] = np.where(straddle, 1.0 - t0 - t1, np.abs(t1 - t0))
     return p
 
 
@@ -78,7 +78,9 @@ def subsample(theta: np.ndarray, logw: np.ndarray, m: int):
     cdf = np.cumsum(np.exp(logw), axis=1)
     cdf /= cdf[:, -1:]
     u = (np.arange(m) + 0.5) / m
-    idx = np.minimum(np.stack([np.searchsorted(row, u, side="right") for row in cdf]), n - 1)
+    offs = np.arange(b)[:, None]
+    flat = np.searchsorted((cdf + offs).ravel(), (u[None, :] + offs).ravel(), side="right")
+    idx = np.minimum(flat.reshape(b, m) - offs * n, n - 1)
     return np.take_along_axis(theta, idx[..., None], axis=1), np.full((b, m), -np.log(m))
 
 
