@@ -1,10 +1,11 @@
 """An AgileX Limo base on the slave side of a pty, speaking the real 14-byte serial protocol.
 
-The emulator thread (``fieldste-limo-emu``) parses host frames with the driver's own :class:`FrameParser`, enters
-command mode on 0x421, takes 0x111 velocity commands (ignored outside command mode, under E-stop or a motor
-fault), integrates a differential-drive model with acceleration limits into the shared :class:`RobotState`, and
-emits 0x211, 0x221, 0x311 (wheel travel in mm), 0x321, 0x322 and 0x323 at ``rate_hz``. A command watchdog zeroes
-the command when no 0x111 arrives for ``watchdog_s``. :class:`LimoFaults` may be changed while it runs.
+The emulator thread (``fieldste-limo-emu``) parses host frames with the driver's own :class:`FrameParser`,
+enters command mode on 0x421, takes 0x111 velocity commands (ignored outside command mode, under E-stop or a
+motor fault), integrates a differential-drive model with acceleration limits into the shared
+:class:`RobotState`, and emits 0x211, 0x221, 0x311 (wheel travel in mm), 0x321, 0x322 and 0x323 at
+``rate_hz``. A command watchdog zeroes the command when no 0x111 arrives for ``watchdog_s``.
+:class:`LimoFaults` may be changed while it runs.
 """
 
 from __future__ import annotations
@@ -39,7 +40,7 @@ class LimoFaults:
     garbage: bytes = b""                     # bytes written before each tick's frames
     delay_s: float = 0.0                     # latency added to every outgoing byte
     estop: bool = False                      # vehicle_state=1; motion refused and braked
-    error_bits: int = 0                      # OR'ed into error_code (protocol.ERROR_*); motor bits refuse motion
+    error_bits: int = 0                      # OR'ed into error_code (protocol.ERROR_*); motor bits: no motion
     battery_v: float = 12.3
     disconnect: bool = False                 # close the pty (permanent for this emulator)
 
@@ -81,7 +82,7 @@ class LimoEmulator:
         self.frames_dropped = 0
         self.disconnected = False
 
-    # ------------------------------------------------------------------------------------------------ lifecycle
+    # ----------------------------------------------------------------------------------- lifecycle
 
     def start(self) -> str:
         if self._thread is not None:
@@ -115,9 +116,10 @@ class LimoEmulator:
     def __exit__(self, *exc: object) -> None:
         self.stop()
 
-    # ------------------------------------------------------------------------------------------------ inspection
+    # ---------------------------------------------------------------------------------- inspection
 
-    def received(self, msg_id: Optional[int] = None, since_s: float = -math.inf) -> List[Tuple[float, p.Frame]]:
+    def received(self, msg_id: Optional[int] = None,
+                 since_s: float = -math.inf) -> List[Tuple[float, p.Frame]]:
         """Frames received from the host (with their time on the emulator clock), optionally filtered."""
         with self._lock:
             return [(t, f) for t, f in self._received
@@ -128,7 +130,7 @@ class LimoEmulator:
         with self._lock:
             return self._parser.checksum_errors
 
-    # ------------------------------------------------------------------------------------------------ thread
+    # -------------------------------------------------------------------------------------- thread
 
     def _run(self) -> None:
         period = 1.0 / self.rate_hz
@@ -167,7 +169,8 @@ class LimoEmulator:
             self._received.append((now, frame))
         msg = p.decode_message(frame)
         if isinstance(msg, p.ControlModeConfig):
-            if not self.faults.ignore_enable and msg.control_mode in (p.CONTROL_MODE_RC, p.CONTROL_MODE_COMMAND):
+            known = (p.CONTROL_MODE_RC, p.CONTROL_MODE_COMMAND)
+            if not self.faults.ignore_enable and msg.control_mode in known:
                 self.control_mode = msg.control_mode
         elif isinstance(msg, p.MotionCommand):
             self.last_command = msg

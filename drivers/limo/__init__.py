@@ -1,4 +1,4 @@
-"""AgileX Limo base over its 460800-baud serial link: pure codecs (``protocol``) and the driver (``driver``)."""
+"""AgileX Limo base over its 460800-baud serial link: pure codecs (``protocol``), the driver (``driver``)."""
 
 from __future__ import annotations
 

@@ -1,14 +1,14 @@
 """The AgileX Limo base as a :class:`drivers.interfaces.RobotBase` over its serial link.
 
-Threads: a reader (``fieldste-limo-reader``) feeds every received byte to :class:`FrameParser` and keeps the newest
-frame of each kind with its receive time on the driver's clock; a writer (``fieldste-limo-writer``) re-sends the
-active nonzero motion command at ``stream_hz`` so the base's command watchdog never fires during a move. Both are
-started by ``open()`` and joined by ``close()``. The stream period is paced in wall time (it serves a real port);
-timestamps, staleness and the open/arm waits use the injected clock.
+Threads: a reader (``fieldste-limo-reader``) feeds every received byte to :class:`FrameParser` and keeps the
+newest frame of each kind with its receive time on the driver's clock; a writer (``fieldste-limo-writer``)
+re-sends the active nonzero motion command at ``stream_hz`` so the base's command watchdog never fires
+during a move. Both are started by ``open()`` and joined by ``close()``. The stream period is paced in wall
+time (it serves a real port); timestamps, staleness and the open/arm waits use the injected clock.
 
 Safety rules: motion is refused before ``arm()``; a device-reported E-stop, vehicle exception or motor/drive
-fault clears the active command and disarms, so the base never resumes by itself once the fault clears; a stale
-system state (no valid 0x211 for ``status_timeout_s``) refuses motion and ``status()``.
+fault clears the active command and disarms, so the base never resumes by itself once the fault clears; a
+stale system state (no valid 0x211 for ``status_timeout_s``) refuses motion and ``status()``.
 """
 
 from __future__ import annotations
@@ -117,7 +117,7 @@ class LimoBase:
         self._threads: Tuple[threading.Thread, ...] = ()
         self._reset_state()
 
-    # ------------------------------------------------------------------------------------------------ lifecycle
+    # ----------------------------------------------------------------------------------- lifecycle
 
     def _reset_state(self) -> None:
         self._parser = p.FrameParser()
@@ -138,7 +138,7 @@ class LimoBase:
         self._euler: Optional[Tuple[float, p.ImuEuler]] = None
 
     def open(self) -> None:
-        """Open the port, start the reader and writer, and wait for a valid 0x211 within ``open_timeout_s``."""
+        """Open the port, start reader and writer, and wait for a valid 0x211 within ``open_timeout_s``."""
         if self._ser is not None:
             return
         try:
@@ -173,9 +173,9 @@ class LimoBase:
         with self._lock:
             par, n, head, ids = self._parser, self._bytes_received, bytes(self._head), list(self._ids_seen)
             seen = ", ".join(f"0x{i:03X}" for i in sorted(set(ids))) or "none"
-            msg = (f"expected a valid system-state frame (0x211) within {self.open_timeout_s:g} s, received "
-                   f"{n} bytes: {par.frames_ok} valid frames (ids {seen}), {par.checksum_errors} bad checksums, "
-                   f"{par.garbage_bytes} garbage bytes")
+            msg = (f"expected a valid system-state frame (0x211) within {self.open_timeout_s:g} s, "
+                   f"received {n} bytes: {par.frames_ok} valid frames (ids {seen}), "
+                   f"{par.checksum_errors} bad checksums, {par.garbage_bytes} garbage bytes")
         return msg, head
 
     def arm(self) -> None:
@@ -204,8 +204,9 @@ class LimoBase:
             now = self._clock.now()
             if now >= deadline:
                 raise DeviceTimeoutError(
-                    f"expected control_mode=1 (command) within {self.arm_timeout_s:g} s of enable-command-mode, "
-                    f"received control_mode={mode}", port=self.url, data=p.encode_enable_command_mode())
+                    f"expected control_mode=1 (command) within {self.arm_timeout_s:g} s of "
+                    f"enable-command-mode, received control_mode={mode}",
+                    port=self.url, data=p.encode_enable_command_mode())
             if now - last_send >= _ARM_RESEND_S:
                 self._write(p.encode_enable_command_mode())
                 last_send = now
@@ -224,7 +225,7 @@ class LimoBase:
             self._disarm_reason = "disarmed by the host"
 
     def command_velocity(self, linear_mps: float, angular_radps: float) -> None:
-        """Command a body velocity, saturated to the configured maxima; streamed at ``stream_hz`` until changed.
+        """Command a body velocity, saturated to the maxima; re-sent at ``stream_hz`` until changed.
 
         Raises DeviceTimeoutError (stale system state), DeviceReportedError (E-stop, motor/drive fault),
         DriverStateError (not armed), ConnectionLostError (port gone)."""
@@ -238,7 +239,8 @@ class LimoBase:
         with self._lock:
             if not self._armed:
                 why = f" ({self._disarm_reason})" if self._disarm_reason else ""
-                raise DriverStateError(f"motion refused: base not armed{why}; call arm() first", port=self.url)
+                raise DriverStateError(f"motion refused: base not armed{why}; call arm() first",
+                                       port=self.url)
             self._cmd = (lin, ang)
         self._write(p.encode_motion(lin, ang))
 
@@ -250,7 +252,7 @@ class LimoBase:
         self._write(p.encode_motion(0.0, 0.0))
 
     def status(self) -> BaseStatus:
-        """The newest system and motion state; DeviceTimeoutError if either is older than ``status_timeout_s``."""
+        """Newest system and motion state; DeviceTimeoutError if either is older than ``status_timeout_s``."""
         self._require_open()
         stamp, st = self._fresh_system_state()
         now = self._clock.now()
@@ -258,8 +260,9 @@ class LimoBase:
             motion, armed = self._motion, self._armed
         if motion is None or now - motion[0] > self.status_timeout_s:
             age = math.inf if motion is None else now - motion[0]
-            raise DeviceTimeoutError(f"motion state (0x221) is {age:.3f} s old, limit {self.status_timeout_s:g} s",
-                                     port=self.url, data=self._tail_bytes())
+            raise DeviceTimeoutError(
+                f"motion state (0x221) is {age:.3f} s old, limit {self.status_timeout_s:g} s",
+                port=self.url, data=self._tail_bytes())
         faults = p.decode_error_bits(st.error_code)
         if st.vehicle_state == p.VEHICLE_EXCEPTION:
             faults = faults + ("vehicle_exception",)
@@ -290,7 +293,7 @@ class LimoBase:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    # ------------------------------------------------------------------------------------------------ telemetry
+    # ----------------------------------------------------------------------------------- telemetry
 
     def odometry(self) -> LimoOdometry:
         """Newest wheel odometry (judge its age by ``stamp_s``); DeviceTimeoutError if none has arrived."""
@@ -302,7 +305,7 @@ class LimoBase:
         return LimoOdometry(odom[0], odom[1].left_mm / 1000.0, odom[1].right_mm / 1000.0)
 
     def imu(self) -> LimoImu:
-        """Newest IMU triple (judge its age by ``stamp_s``); DeviceTimeoutError until all three have arrived."""
+        """Newest IMU values (judge the age by ``stamp_s``); DeviceTimeoutError until all three arrived."""
         self._require_open()
         with self._lock:
             acc, gyr, eul = self._accel, self._gyro, self._euler
@@ -333,7 +336,7 @@ class LimoBase:
         with self._lock:
             return self._armed
 
-    # ------------------------------------------------------------------------------------------------ internals
+    # ----------------------------------------------------------------------------------- internals
 
     def _require_open(self) -> None:
         if self._ser is None:

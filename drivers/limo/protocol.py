@@ -4,8 +4,8 @@ Every frame is 14 bytes in both directions (hardware-protocols.md section 1.3)::
 
     55 0E | id_hi id_lo | d0 .. d7 | count | checksum      checksum = (d0 + .. + d7) mod 256
 
-Multi-byte fields are big-endian and signed unless stated. Velocities are SI x1000 (int16); the encoder ROUNDS and
-clamps to int16, where the vendor's C++ truncates (0.58 m/s -> 580, not 579).
+Multi-byte fields are big-endian and signed unless stated. Velocities are SI x1000 (int16); the encoder
+ROUNDS and clamps to int16, where the vendor's C++ truncates (0.58 m/s -> 580, not 579).
 """
 
 from __future__ import annotations
@@ -67,7 +67,7 @@ ERROR_HIGH_LEVEL_COMM = 0x0200
 MOTION_BLOCKING_ERRORS = 0x0008 | 0x0010 | 0x0020 | 0x0040 | 0x0080 | 0x0100
 
 
-# ----------------------------------------------------------------------------------------------------- frames
+# ------------------------------------------------------------------------------------------ frames
 
 @dataclass(frozen=True)
 class Frame:
@@ -92,7 +92,8 @@ def encode_frame(msg_id: int, data8: bytes, count: int = 0) -> bytes:
     if not 0 <= count <= 0xFF:
         raise ValueError(f"count {count} is not a byte")
     data8 = bytes(data8)
-    return bytes((FRAME_HEADER, FRAME_LENGTH, msg_id >> 8, msg_id & 0xFF)) + data8 + bytes((count, checksum(data8)))
+    head = bytes((FRAME_HEADER, FRAME_LENGTH, msg_id >> 8, msg_id & 0xFF))
+    return head + data8 + bytes((count, checksum(data8)))
 
 
 def decode_frame(raw: bytes) -> Frame:
@@ -119,7 +120,7 @@ def _scaled_int16(value: float, scale: float, name: str) -> int:
     return max(INT16_MIN, min(INT16_MAX, int(round(value * scale))))
 
 
-# ----------------------------------------------------------------------------------------------------- 0x111 / 0x421
+# ----------------------------------------------------------------------------------- 0x111 / 0x421
 
 @dataclass(frozen=True)
 class MotionCommand:
@@ -165,7 +166,7 @@ def decode_ctrl_mode_config(data8: bytes) -> ControlModeConfig:
     return ControlModeConfig(data8[0])
 
 
-# ----------------------------------------------------------------------------------------------------- 0x211
+# ------------------------------------------------------------------------------------------- 0x211
 
 @dataclass(frozen=True)
 class SystemState:
@@ -204,7 +205,7 @@ def decode_error_bits(error_code: int) -> Tuple[str, ...]:
     return tuple(names)
 
 
-# ----------------------------------------------------------------------------------------------------- 0x221
+# ------------------------------------------------------------------------------------------- 0x221
 
 @dataclass(frozen=True)
 class MotionState:
@@ -231,7 +232,7 @@ def decode_motion_state(data8: bytes) -> MotionState:
     return MotionState(lin / 1000.0, ang / 1000.0, lat / 1000.0, steer / 1000.0)
 
 
-# ----------------------------------------------------------------------------------------------------- 0x311
+# ------------------------------------------------------------------------------------------- 0x311
 
 @dataclass(frozen=True)
 class Odometry:
@@ -247,7 +248,8 @@ def _wrap_int32(v: int) -> int:
 
 def encode_odometry(odom: Odometry) -> bytes:
     """Counters wrap modulo 2**32 like an int32 accumulator."""
-    return encode_frame(ID_ODOMETRY, struct.pack(">ii", _wrap_int32(odom.left_mm), _wrap_int32(odom.right_mm)))
+    data = struct.pack(">ii", _wrap_int32(odom.left_mm), _wrap_int32(odom.right_mm))
+    return encode_frame(ID_ODOMETRY, data)
 
 
 def decode_odometry(data8: bytes) -> Odometry:
@@ -256,7 +258,7 @@ def decode_odometry(data8: bytes) -> Odometry:
     return Odometry(left, right)
 
 
-# ----------------------------------------------------------------------------------------------------- 0x321-0x323
+# ------------------------------------------------------------------------------------- 0x321-0x323
 
 @dataclass(frozen=True)
 class ImuAccel:
@@ -321,9 +323,10 @@ def decode_imu_euler(data8: bytes) -> ImuEuler:
     return ImuEuler(*_decode_triple(data8))
 
 
-# ----------------------------------------------------------------------------------------------------- dispatch
+# ---------------------------------------------------------------------------------------- dispatch
 
-Message = Union[MotionCommand, ControlModeConfig, SystemState, MotionState, Odometry, ImuAccel, ImuGyro, ImuEuler]
+Message = Union[MotionCommand, ControlModeConfig, SystemState, MotionState, Odometry, ImuAccel, ImuGyro,
+                ImuEuler]
 
 _DECODERS = {
     ID_MOTION_COMMAND: decode_motion_command,
@@ -338,12 +341,12 @@ _DECODERS = {
 
 
 def decode_message(frame: Frame) -> Optional[Message]:
-    """The typed payload of a frame, or ``None`` for an id this module does not parse (e.g. 0x251 actuators)."""
+    """The typed payload of a frame, or ``None`` for an id not parsed here (e.g. 0x251 actuators)."""
     decoder = _DECODERS.get(frame.msg_id)
     return decoder(frame.data) if decoder is not None else None
 
 
-# ----------------------------------------------------------------------------------------------------- receiver
+# ---------------------------------------------------------------------------------------- receiver
 
 _WAIT_HEADER, _WAIT_LENGTH, _WAIT_ID_HIGH, _WAIT_ID_LOW, _WAIT_DATA, _WAIT_COUNT, _WAIT_CHECK = range(7)
 
@@ -351,11 +354,12 @@ _WAIT_HEADER, _WAIT_LENGTH, _WAIT_ID_HIGH, _WAIT_ID_LOW, _WAIT_DATA, _WAIT_COUNT
 class FrameParser:
     """Byte-wise receive state machine, resynchronising exactly like the vendor C++ (``processRxData``):
 
-    wait for 0x55 -> require 0x0E (any other byte, 0x55 included, restarts the wait) -> id high -> id low ->
-    8 data bytes -> count -> checksum. A bad checksum drops the frame and restarts the wait; nothing is re-scanned.
+    wait for 0x55 -> require 0x0E (any other byte, 0x55 included, restarts the wait) -> id high -> id low
+    -> 8 data bytes -> count -> checksum. A bad checksum drops the frame and restarts the wait; nothing is
+    re-scanned.
 
-    Counters: ``frames_ok``, ``checksum_errors``, ``garbage_bytes`` (bytes dropped outside a frame, including a
-    0x55 whose next byte is not 0x0E). ``last_bad_frame`` holds the raw bytes of the latest bad-checksum frame.
+    Counters: ``frames_ok``, ``checksum_errors``, ``garbage_bytes`` (bytes dropped outside a frame, including
+    a 0x55 whose next byte is not 0x0E). ``last_bad_frame`` holds the raw bytes of the latest bad frame.
     """
 
     def __init__(self) -> None:
