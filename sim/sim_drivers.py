@@ -1,0 +1,423 @@
+"""Simulated drivers on the plume world and a simulated clock, with no wire protocol in between.
+
+They implement the same Protocols and lifecycle as the real drivers (drivers.interfaces): construction does no
+work, ``open()`` attaches to the clock, motion is refused before ``arm()``, ``close()`` stops first and is
+idempotent, and any other use after ``close()`` raises :class:`drivers.errors.DriverStateError`. Time advances
+only through ``clock.sleep``: each driver integrates in a clock listener.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from dataclasses import dataclass
+from typing import Dict, Iterable, Optional, Tuple, Union
+
+import numpy as np
+
+from drivers.errors import DeviceReportedError, DeviceTimeoutError, DriverStateError, InvalidReadingError
+from drivers.interfaces import BaseStatus, GasSample, Pose2D
+from fieldste.config import SensorConfig
+from fieldste.sensor import sample_measurement
+from sim.clock import SimClock
+from sim.world import PlumeWorld
+
+# The Limo's 0x211 error-code bits (reference §1.5), named as BaseStatus.faults reports them.
+LIMO_FAULT_BITS: Dict[str, int] = {
+    "low_battery": 0x0001, "battery_warning": 0x0002, "rc_lost": 0x0004,
+    "motor_1": 0x0008, "motor_2": 0x0010, "motor_3": 0x0020, "motor_4": 0x0040,
+    "steering_encoder": 0x0080, "motor_driver": 0x0100, "comm": 0x0200,
+}
+MOTION_BLOCKING_BITS = 0x0008 | 0x0010 | 0x0020 | 0x0040 | 0x0100
+
+
+def fault_names(bits: int) -> Tuple[str, ...]:
+    """Names of the set bits, in bit order; unknown bits as ``bit_<n>``."""
+    names = [n for n, b in sorted(LIMO_FAULT_BITS.items(), key=lambda kv: kv[1]) if bits & b]
+    known = 0
+    for b in LIMO_FAULT_BITS.values():
+        known |= b
+    names += [f"bit_{i}" for i in range(16) if bits & ~known & (1 << i)]
+    return tuple(names)
+
+
+def _fault_bits(faults: Iterable[Union[str, int]]) -> int:
+    bits = 0
+    for f in faults:
+        if isinstance(f, str):
+            if f not in LIMO_FAULT_BITS:
+                raise ValueError(f"unknown fault {f!r}; known: {sorted(LIMO_FAULT_BITS)}")
+            bits |= LIMO_FAULT_BITS[f]
+        else:
+            bits |= int(f)
+    return bits
+
+
+class _Lifecycle:
+    """new -> open -> closed, with the error messages every driver gives."""
+
+    name = "sim"
+
+    def __init__(self) -> None:
+        self._phase = "new"
+        self._lock = threading.RLock()
+
+    def _require_open(self, what: str) -> None:
+        if self._phase != "open":
+            when = "after close()" if self._phase == "closed" else "before open()"
+            raise DriverStateError(f"{what} called {when}", port=self.name)
+
+    def _begin_open(self) -> bool:
+        """True if the caller should attach now; False if already open."""
+        if self._phase == "closed":
+            raise DriverStateError("open() after close()", port=self.name)
+        return self._phase == "new"
+
+    def __enter__(self):
+        self.open()  # type: ignore[attr-defined]
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()  # type: ignore[attr-defined]
+
+
+def _limit(v: Optional[float]) -> float:
+    return math.inf if v is None else float(v)
+
+
+def _approach(current: float, target: float, max_step: float) -> float:
+    if max_step <= 0 or math.isinf(max_step):
+        return target
+    return current + max(-max_step, min(max_step, target - current))
+
+
+class SimBase(_Lifecycle):
+    """A differential-drive base driven by velocity commands (:class:`drivers.interfaces.RobotBase`).
+
+    Commands are clipped to ``max_linear_mps`` / ``max_angular_radps``; the measured velocities follow them at
+    the acceleration limits (``None``: at once) and move ``world.robot`` (unicycle kinematics). With
+    ``command_timeout_s`` the base stops when commands cease, like a watchdog. Faults: :meth:`estop`,
+    :meth:`set_fault` (Limo error bits; motor faults stop motion), :meth:`set_battery`.
+    """
+
+    name = "sim-base"
+
+    def __init__(self, world: PlumeWorld, clock: SimClock, max_linear_mps: float = 1.0,
+                 max_angular_radps: float = 2.0, max_linear_accel_mps2: Optional[float] = None,
+                 max_angular_accel_radps2: Optional[float] = None, battery_v: float = 12.0,
+                 command_timeout_s: Optional[float] = None):
+        super().__init__()
+        self.world, self.clock = world, clock
+        self.max_linear_mps, self.max_angular_radps = float(max_linear_mps), float(max_angular_radps)
+        self.max_linear_accel_mps2 = _limit(max_linear_accel_mps2)
+        self.max_angular_accel_radps2 = _limit(max_angular_accel_radps2)
+        self.command_timeout_s = command_timeout_s
+        self._battery_v = float(battery_v)
+        self._armed = False
+        self._estop = False
+        self._error_bits = 0
+        self._cmd = (0.0, 0.0)
+        self._vel = (0.0, 0.0)
+        self._last_cmd_s = -math.inf
+        self.commands_received = 0
+
+    # --- lifecycle
+
+    def open(self) -> None:
+        with self._lock:
+            if self._begin_open():
+                self.clock.add_listener(self._integrate)
+                self._phase = "open"
+
+    def arm(self) -> None:
+        with self._lock:
+            self._require_open("arm()")
+            if self._estop:
+                raise DeviceReportedError("cannot arm: E-stop is engaged", port=self.name)
+            self._armed = True
+
+    def disarm(self) -> None:
+        with self._lock:
+            self._require_open("disarm()")
+            self._cmd = (0.0, 0.0)
+            self._armed = False
+
+    def close(self) -> None:
+        with self._lock:
+            if self._phase == "closed":
+                return
+            self._cmd, self._vel, self._armed = (0.0, 0.0), (0.0, 0.0), False
+            self.clock.remove_listener(self._integrate)
+            self._phase = "closed"
+
+    # --- motion
+
+    def command_velocity(self, linear_mps: float, angular_radps: float) -> None:
+        with self._lock:
+            self._require_open("command_velocity()")
+            if not (math.isfinite(linear_mps) and math.isfinite(angular_radps)):
+                raise ValueError(f"non-finite velocity command ({linear_mps}, {angular_radps})")
+            if not self._armed:
+                raise DriverStateError("command_velocity() before arm()", port=self.name)
+            if self._estop:
+                raise DeviceReportedError("E-stop engaged: motion refused", port=self.name)
+            if self._error_bits & MOTION_BLOCKING_BITS:
+                raise DeviceReportedError(f"base fault {fault_names(self._error_bits)}: motion refused",
+                                          port=self.name)
+            v = max(-self.max_linear_mps, min(self.max_linear_mps, float(linear_mps)))
+            w = max(-self.max_angular_radps, min(self.max_angular_radps, float(angular_radps)))
+            self._cmd = (v, w)
+            self._last_cmd_s = self.clock.now()
+            self.commands_received += 1
+
+    def stop(self) -> None:
+        """Command zero velocity (allowed armed or not)."""
+        with self._lock:
+            self._require_open("stop()")
+            self._cmd = (0.0, 0.0)
+            self._last_cmd_s = self.clock.now()
+
+    def status(self) -> BaseStatus:
+        with self._lock:
+            self._require_open("status()")
+            v, w = self._vel
+            return BaseStatus(stamp_s=self.clock.now(), armed=self._armed, estop=self._estop,
+                              battery_v=self._battery_v, error_bits=self._error_bits,
+                              faults=fault_names(self._error_bits), linear_mps=v, angular_radps=w,
+                              moving=abs(v) > 1e-6 or abs(w) > 1e-6)
+
+    # --- fault knobs
+
+    def estop(self, engaged: bool = True) -> None:
+        """Engage (or release) the E-stop: the wheels stop at once and the base disarms."""
+        with self._lock:
+            self._estop = bool(engaged)
+            if engaged:
+                self._cmd, self._vel, self._armed = (0.0, 0.0), (0.0, 0.0), False
+
+    def set_fault(self, *faults: Union[str, int]) -> None:
+        """Set the error bits (names from :data:`LIMO_FAULT_BITS` or ints); no argument clears them."""
+        bits = _fault_bits(faults)
+        with self._lock:
+            self._error_bits = bits
+            if bits & MOTION_BLOCKING_BITS:
+                self._cmd, self._vel = (0.0, 0.0), (0.0, 0.0)
+
+    def set_battery(self, battery_v: float) -> None:
+        with self._lock:
+            self._battery_v = float(battery_v)
+
+    # --- kinematics (clock listener)
+
+    def _integrate(self, t0: float, t1: float) -> None:
+        dt = t1 - t0
+        with self._lock:
+            if self._phase != "open":
+                return
+            if self.command_timeout_s is not None and t1 - self._last_cmd_s > self.command_timeout_s:
+                self._cmd = (0.0, 0.0)
+            blocked = self._estop or not self._armed or (self._error_bits & MOTION_BLOCKING_BITS)
+            tv, tw = (0.0, 0.0) if blocked else self._cmd
+            v0, w0 = self._vel
+            v = _approach(v0, tv, self.max_linear_accel_mps2 * dt)
+            w = _approach(w0, tw, self.max_angular_accel_radps2 * dt)
+            self._vel = (v, w)
+        if v0 == v == 0.0 and w0 == w == 0.0:
+            return
+        x, y, yaw = self.world.robot.get()
+        vm, wm = 0.5 * (v0 + v), 0.5 * (w0 + w)
+        mid = yaw + 0.5 * wm * dt
+        self.world.robot.set(x + vm * math.cos(mid) * dt, y + vm * math.sin(mid) * dt, yaw + wm * dt)
+
+
+@dataclass
+class GasFaults:
+    """Fault knobs of :class:`SimGasSensor`, read at each sample."""
+
+    nan: bool = False           # samples carry NaN CO2: read() raises InvalidReadingError
+    error: bool = False         # the sensor reports an error: read() raises DeviceReportedError
+    timeout: bool = False       # no samples at all: read() raises DeviceTimeoutError after its timeout
+
+
+class SimGasSensor(_Lifecycle):
+    """A CO2 sensor (:class:`drivers.interfaces.GasSensor`) sampling every ``interval_s`` (the SCD30's 2 s).
+
+    A sample is ``background + ppm(z)`` with ``z = fieldste.sensor.sample_measurement(C)`` (eq. 3-6), C the
+    true plume concentration at the robot, in mg/m^3. With ``tau63_s > 0`` the sensor sees C through a
+    first-order lag of that time constant (the SCD30's CO2 tau63 is 20 s); the default 0 is instantaneous.
+    """
+
+    name = "sim-gas"
+
+    def __init__(self, world: PlumeWorld, clock: SimClock, sigma_env: float, beta: float,
+                 rng: Optional[np.random.Generator] = None, clip_at_zero: bool = False,
+                 interval_s: float = 2.0, tau63_s: float = 0.0, humidity_rh: float = 50.0):
+        super().__init__()
+        if interval_s <= 0:
+            raise ValueError(f"interval_s must be > 0, got {interval_s}")
+        self.world, self.clock = world, clock
+        self.sigma_env, self.beta, self.clip_at_zero = float(sigma_env), float(beta), bool(clip_at_zero)
+        self.rng = rng if rng is not None else np.random.default_rng(world.scenario.seed)
+        self.interval_s, self.tau63_s = float(interval_s), float(tau63_s)
+        self.humidity_rh = float(humidity_rh)
+        self.faults = GasFaults()
+        self._sample: Optional[GasSample] = None
+        self._next_due_s = math.inf
+        self._c_seen: Optional[float] = None   # lagged concentration, mg/m^3
+
+    @classmethod
+    def from_sensor_config(cls, world: PlumeWorld, clock: SimClock, cfg: SensorConfig,
+                           rng: Optional[np.random.Generator] = None, **kwargs) -> SimGasSensor:
+        return cls(world, clock, cfg.sigma_env, cfg.beta, rng=rng, clip_at_zero=cfg.clip_at_zero, **kwargs)
+
+    def open(self) -> None:
+        with self._lock:
+            if self._begin_open():
+                self._next_due_s = self.clock.now() + self.interval_s
+                self.clock.add_listener(self._tick)
+                self._phase = "open"
+
+    def close(self) -> None:
+        with self._lock:
+            if self._phase == "closed":
+                return
+            self.clock.remove_listener(self._tick)
+            self._phase = "closed"
+
+    def _true_c(self) -> float:
+        x, y, _ = self.world.robot.get()
+        return self.world.concentration_mg_m3(x, y)
+
+    def _tick(self, t0: float, t1: float) -> None:
+        with self._lock:
+            if self._phase != "open":
+                return
+            c = self._true_c()
+            if self.tau63_s > 0:
+                if self._c_seen is None:
+                    self._c_seen = c
+                self._c_seen += (c - self._c_seen) * (1.0 - math.exp(-(t1 - t0) / self.tau63_s))
+                c = self._c_seen
+            if t1 + 1e-9 < self._next_due_s:
+                return
+            while self._next_due_s <= t1 + 1e-9:
+                self._next_due_s += self.interval_s
+            if self.faults.timeout:
+                return
+            z = float(sample_measurement(c, self.sigma_env, self.beta, self.rng, self.clip_at_zero))
+            x, y, _ = self.world.robot.get()
+            ppm = math.nan if self.faults.nan else self.world.co2_ppm_at(x, y, z)
+            self._sample = GasSample(stamp_s=t1, co2_ppm=ppm, temperature_c=self.world.temperature_c,
+                                     humidity_rh=self.humidity_rh)
+
+    def read(self, timeout_s: float) -> GasSample:
+        """The newest sample taken after this call started; waits through ``clock.sleep``."""
+        self._require_open("read()")
+        t_start = self.clock.now()
+        deadline = t_start + float(timeout_s)
+        while True:
+            with self._lock:
+                self._require_open("read()")
+                s, due = self._sample, self._next_due_s
+            if s is not None and s.stamp_s > t_start:
+                if self.faults.error:
+                    raise DeviceReportedError("sensor reports a measurement error", port=self.name)
+                if not math.isfinite(s.co2_ppm):
+                    raise InvalidReadingError(f"CO2 reading is {s.co2_ppm}", port=self.name)
+                return s
+            now = self.clock.now()
+            if now >= deadline - 1e-12:
+                raise DeviceTimeoutError(f"no new sample within {timeout_s} s (interval {self.interval_s} s)",
+                                         port=self.name)
+            self.clock.sleep(min(deadline - now, max(due - now, 1e-3)))
+
+
+@dataclass
+class SimPoseFaults:
+    """Fault knobs of :class:`SimPoseSource`."""
+
+    stale: bool = False         # no new poses: age_s() grows
+    freeze: bool = False        # poses keep coming, fresh stamps, but the value is stuck (a diverged LIO)
+    jump_x_m: float = 0.0       # offset added to every pose (a LIO jump)
+    jump_y_m: float = 0.0
+    jump_yaw_rad: float = 0.0
+
+
+class SimPoseSource(_Lifecycle):
+    """The robot's true pose (:class:`drivers.interfaces.PoseSource`) at ``rate_hz`` on the clock, plus
+    optional Gaussian noise. ``open()`` takes a first pose at once, as a real source waits for one."""
+
+    name = "sim-pose"
+
+    def __init__(self, world: PlumeWorld, clock: SimClock, noise_std_m: float = 0.0,
+                 noise_std_rad: float = 0.0, rate_hz: float = 10.0, stale_after_s: float = 0.5,
+                 rng: Optional[np.random.Generator] = None):
+        super().__init__()
+        if rate_hz <= 0:
+            raise ValueError(f"rate_hz must be > 0, got {rate_hz}")
+        self.world, self.clock = world, clock
+        self.noise_std_m, self.noise_std_rad = float(noise_std_m), float(noise_std_rad)
+        self.period_s = 1.0 / rate_hz
+        self.stale_after_s = float(stale_after_s)
+        self.rng = rng if rng is not None else np.random.default_rng(world.scenario.seed + 1)
+        self.faults = SimPoseFaults()
+        self._pose: Optional[Pose2D] = None
+        self._next_due_s = math.inf
+
+    def open(self) -> None:
+        with self._lock:
+            if self._begin_open():
+                now = self.clock.now()
+                self._sample(now)
+                if self._pose is None:
+                    raise DeviceTimeoutError("no pose to start from (stale fault set)", port=self.name)
+                self._next_due_s = now + self.period_s
+                self.clock.add_listener(self._tick)
+                self._phase = "open"
+
+    def close(self) -> None:
+        with self._lock:
+            if self._phase == "closed":
+                return
+            self.clock.remove_listener(self._tick)
+            self._phase = "closed"
+
+    def _sample(self, t: float) -> None:
+        f = self.faults
+        if f.stale:
+            return
+        if f.freeze and self._pose is not None:
+            p = self._pose
+            self._pose = Pose2D(stamp_s=t, x_m=p.x_m, y_m=p.y_m, yaw_rad=p.yaw_rad)
+            return
+        x, y, yaw = self.world.robot.get()
+        if self.noise_std_m > 0:
+            dx, dy = self.noise_std_m * self.rng.standard_normal(2)
+            x, y = x + float(dx), y + float(dy)
+        if self.noise_std_rad > 0:
+            yaw += self.noise_std_rad * self.rng.standard_normal()
+        yaw += f.jump_yaw_rad
+        self._pose = Pose2D(stamp_s=t, x_m=x + f.jump_x_m, y_m=y + f.jump_y_m,
+                            yaw_rad=math.atan2(math.sin(yaw), math.cos(yaw)))
+
+    def _tick(self, t0: float, t1: float) -> None:
+        with self._lock:
+            if self._phase != "open" or t1 + 1e-9 < self._next_due_s:
+                return
+            while self._next_due_s <= t1 + 1e-9:
+                self._next_due_s += self.period_s
+            self._sample(t1)
+
+    def latest(self) -> Pose2D:
+        with self._lock:
+            self._require_open("latest()")
+            assert self._pose is not None  # open() takes one
+            return self._pose
+
+    def age_s(self) -> float:
+        with self._lock:
+            self._require_open("age_s()")
+            return max(0.0, self.clock.now() - self._pose.stamp_s) if self._pose is not None else math.inf
+
+    def is_stale(self) -> bool:
+        return self.age_s() > self.stale_after_s
