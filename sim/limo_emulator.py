@@ -37,7 +37,8 @@ class LimoFaults:
     ignore_enable: bool = False              # 0x421 does not enter command mode
     corrupt_checksum: bool = False           # every outgoing frame carries a wrong checksum
     corrupt_every_n: int = 0                 # every n-th outgoing frame carries a wrong checksum (0: off)
-    garbage: bytes = b""                     # bytes written before each tick's frames
+    garbage: bytes = b""                     # bytes written before the frames of a tick ...
+    garbage_every_n: int = 1                 # ... of every n-th tick
     delay_s: float = 0.0                     # latency added to every outgoing byte
     estop: bool = False                      # vehicle_state=1; motion refused and braked
     error_bits: int = 0                      # OR'ed into error_code (protocol.ERROR_*); motor bits: no motion
@@ -79,6 +80,7 @@ class LimoEmulator:
         self._left_mm = 0.0
         self._right_mm = 0.0
         self._sent = 0
+        self._ticks = 0
         self.frames_dropped = 0
         self.disconnected = False
 
@@ -221,7 +223,8 @@ class LimoEmulator:
         if f.drop_outgoing:
             self.frames_dropped += len(frames)
             return
-        out = bytearray(f.garbage)
+        self._ticks += 1
+        out = bytearray(f.garbage if f.garbage_every_n > 0 and self._ticks % f.garbage_every_n == 0 else b"")
         for raw in frames:
             if (raw[2] << 8 | raw[3]) in f.drop_ids:
                 self.frames_dropped += 1

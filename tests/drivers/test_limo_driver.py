@@ -1,0 +1,494 @@
+"""LimoBase against the Limo emulator over a real pty (and a real Limo with --hw-limo)."""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+
+import pytest
+import serial
+
+from drivers.errors import ConnectionLostError, DeviceReportedError, DeviceTimeoutError, DriverStateError
+from drivers.interfaces import BaseStatus, RobotBase
+from drivers.limo import protocol as p
+from drivers.limo.driver import LimoBase
+from sim.limo_emulator import LimoEmulator, LimoFaults
+from sim.ptylink import PtyLink
+from sim.world import RobotState
+
+STATUS_TIMEOUT_S = 0.2
+
+
+def wait_until(pred, timeout_s: float = 1.0, dt_s: float = 0.01) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if pred():
+            return True
+        time.sleep(dt_s)
+    return bool(pred())
+
+
+def make_base(port: str, **kw) -> LimoBase:
+    kw.setdefault("open_timeout_s", 0.5)
+    kw.setdefault("status_timeout_s", STATUS_TIMEOUT_S)
+    return LimoBase(port, **kw)
+
+
+@pytest.fixture
+def world() -> RobotState:
+    return RobotState()
+
+
+@pytest.fixture
+def faults() -> LimoFaults:
+    return LimoFaults()
+
+
+@pytest.fixture
+def emu(world, faults):
+    with LimoEmulator(world, rate_hz=50.0, faults=faults) as e:
+        yield e
+
+
+@pytest.fixture
+def base(emu):
+    b = make_base(emu.port)
+    b.open()
+    yield b
+    b.close()
+
+
+def raises_within(exc_type, fn, timeout_s: float):
+    """``fn()`` raises ``exc_type`` within ``timeout_s`` (polled); returns the exception."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            fn()
+        except exc_type as exc:
+            return exc
+        if time.monotonic() > deadline:
+            pytest.fail(f"{fn} did not raise {exc_type.__name__} within {timeout_s} s")
+        time.sleep(0.01)
+
+
+def recovers_within(fn, timeout_s: float):
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            return fn()
+        except (DeviceTimeoutError, DeviceReportedError):
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.01)
+
+
+# ------------------------------------------------------------------------------------------------ lifecycle
+
+def test_limo_base_implements_the_robot_base_protocol(emu):
+    assert isinstance(make_base(emu.port), RobotBase)
+
+
+def test_construction_does_no_io_and_status_before_open_is_a_state_error():
+    b = LimoBase("/dev/does-not-exist-fieldste")
+    with pytest.raises(DriverStateError, match="not open"):
+        b.status()
+    b.close()  # closing a never-opened driver is a no-op
+
+
+def test_happy_path_open_arm_command_status_stop_close_twice(emu, world):
+    b = make_base(emu.port)
+    b.open()
+    st = b.status()
+    assert isinstance(st, BaseStatus)
+    assert (st.armed, st.estop, st.moving, st.faults) == (False, False, False, ())
+    assert st.battery_v == pytest.approx(12.3)
+    b.arm()
+    assert emu.control_mode == p.CONTROL_MODE_COMMAND and b.status().armed
+    b.command_velocity(0.3, 0.0)
+    assert wait_until(lambda: b.status().linear_mps == pytest.approx(0.3), 1.0)
+    st = b.status()
+    assert st.moving and st.angular_radps == pytest.approx(0.0)
+    assert world.get()[0] > 0.02                 # 0.3 m/s reached after 0.2 s at 1.5 m/s^2
+    b.stop()
+    assert wait_until(lambda: not b.status().moving, 1.0)
+    assert emu.last_command == p.MotionCommand(0.0, 0.0, 0.0, 0.0)
+    b.close()
+    b.close()
+    with pytest.raises(DriverStateError):
+        b.status()
+
+
+def test_context_manager_opens_and_closes(emu):
+    with make_base(emu.port) as b:
+        assert b.status().battery_v > 0
+    with pytest.raises(DriverStateError):
+        b.command_velocity(0.1, 0.0)
+
+
+def test_motion_before_arm_is_refused_and_nothing_is_sent(base, emu):
+    with pytest.raises(DriverStateError, match="not armed"):
+        base.command_velocity(0.2, 0.0)
+    time.sleep(0.05)
+    assert emu.received(p.ID_MOTION_COMMAND) == []
+
+
+def test_commands_are_saturated_to_the_configured_maxima(emu):
+    with make_base(emu.port, max_linear_mps=0.25, max_angular_radps=0.5) as b:
+        b.arm()
+        b.command_velocity(5.0, -5.0)
+        assert wait_until(lambda: emu.last_command is not None and emu.last_command.linear_mps != 0.0)
+        assert emu.last_command == p.MotionCommand(0.25, -0.5, 0.0, 0.0)
+
+
+def test_non_finite_command_is_rejected(base):
+    base.arm()
+    with pytest.raises(ValueError):
+        base.command_velocity(float("nan"), 0.0)
+
+
+def test_stream_rate_below_10_hz_is_rejected():
+    with pytest.raises(ValueError, match="10 Hz"):
+        LimoBase("loop://", stream_hz=5.0)
+
+
+def test_active_command_is_streamed_at_least_10_hz_measured_at_the_emulator(base, emu):
+    base.arm()
+    base.command_velocity(0.2, 0.1)
+    time.sleep(0.1)
+    t0 = emu.clock.now()
+    time.sleep(1.0)
+    t1 = emu.clock.now()
+    n = len([t for t, _ in emu.received(p.ID_MOTION_COMMAND, since_s=t0) if t <= t1])
+    assert n / (t1 - t0) >= 10.0
+    assert emu.last_command == p.MotionCommand(0.2, 0.1, 0.0, 0.0)
+
+
+def test_zero_command_is_not_streamed(base, emu):
+    base.arm()
+    base.stop()
+    time.sleep(0.05)
+    t0 = emu.clock.now()
+    time.sleep(0.3)
+    assert len(emu.received(p.ID_MOTION_COMMAND, since_s=t0)) == 0
+
+
+def test_close_sends_a_zero_command_first(emu, world):
+    b = make_base(emu.port)
+    b.open()
+    b.arm()
+    b.command_velocity(0.3, 0.5)
+    assert wait_until(lambda: emu.linear_mps > 0.1)
+    b.close()
+    assert wait_until(lambda: emu.last_command == p.MotionCommand(0.0, 0.0, 0.0, 0.0), 0.5)
+    assert wait_until(lambda: emu.linear_mps == 0.0 and emu.angular_radps == 0.0, 1.0)
+
+
+def test_disarm_stops_and_refuses_motion(base, emu):
+    base.arm()
+    base.command_velocity(0.2, 0.0)
+    base.disarm()
+    assert emu.last_command is not None and wait_until(lambda: emu.last_command.linear_mps == 0.0, 0.5)
+    with pytest.raises(DriverStateError, match="disarmed by the host"):
+        base.command_velocity(0.2, 0.0)
+
+
+def test_open_on_a_port_with_no_device_times_out_within_the_timeout():
+    link = PtyLink()
+    try:
+        b = make_base(link.port, open_timeout_s=0.3)
+        t0 = time.monotonic()
+        with pytest.raises(DeviceTimeoutError) as ei:
+            b.open()
+        assert time.monotonic() - t0 < 0.3 + 0.3
+        msg = str(ei.value)
+        assert link.port in msg and "0x211" in msg and "received 0 bytes" in msg and "<none>" in msg
+        b.close()
+    finally:
+        link.close()
+
+
+def test_open_on_a_missing_device_path_names_the_port():
+    path = "/dev/fieldste-no-such-port"
+    assert not os.path.exists(path)
+    with pytest.raises(ConnectionLostError, match="fieldste-no-such-port"):
+        LimoBase(path).open()
+
+
+# ------------------------------------------------------------------------------------------------ telemetry
+
+def test_odometry_and_imu_are_exposed_with_stamps(emu, world):
+    world.set(0.0, 0.0, 0.5)
+    with make_base(emu.port) as b:
+        b.arm()
+        b.command_velocity(0.3, 0.0)
+        assert wait_until(lambda: world.get()[0] ** 2 + world.get()[1] ** 2 > 0.1 ** 2, 1.5)
+        b.stop()
+        assert wait_until(lambda: not b.status().moving, 1.0)
+        time.sleep(0.05)
+        x, y, yaw = world.get()
+        odom, imu = b.odometry(), b.imu()
+        assert odom.left_m == pytest.approx(math.hypot(x, y), abs=0.003)
+        assert odom.right_m == pytest.approx(odom.left_m, abs=0.002)
+        assert imu.yaw_rad == pytest.approx(yaw, abs=0.001)
+        assert imu.accel_z_mps2 == pytest.approx(9.81)
+        assert time.monotonic() - odom.stamp_s < 0.1 and time.monotonic() - imu.stamp_s < 0.1
+
+
+def test_rotation_shows_in_gyro_and_wheel_difference(base, emu, world):
+    base.arm()
+    base.command_velocity(0.0, 1.0)
+    assert wait_until(lambda: abs(base.status().angular_radps - 1.0) < 1e-6, 1.0)
+    assert base.imu().gyro_z_radps == pytest.approx(1.0, abs=0.01)
+    odom = base.odometry()
+    assert odom.right_m > 0 > odom.left_m
+
+
+# ------------------------------------------------------------------------------------------------ emulator rules
+
+def _raw_port(emu):
+    return serial.serial_for_url(emu.port, baudrate=460800, timeout=0.05)
+
+
+def test_emulator_ignores_motion_outside_command_mode(emu):
+    with _raw_port(emu) as ser:
+        for _ in range(10):
+            ser.write(p.encode_motion(0.3, 0.0))
+            time.sleep(0.02)
+        assert emu.last_command == p.MotionCommand(0.3, 0.0, 0.0, 0.0)
+        assert emu.linear_mps == 0.0
+
+
+def test_emulator_watchdog_stops_after_half_a_second_without_commands(emu):
+    with _raw_port(emu) as ser:
+        ser.write(p.encode_enable_command_mode())
+        assert wait_until(lambda: emu.control_mode == 1, 0.5)
+        ser.write(p.encode_motion(0.3, 0.0))
+        t_sent = time.monotonic()
+        assert wait_until(lambda: emu.linear_mps > 0.1, 0.4)
+        assert wait_until(lambda: emu.linear_mps == 0.0, 1.5)
+        assert time.monotonic() - t_sent >= 0.5
+
+
+def test_emulator_applies_acceleration_limits(emu):
+    with _raw_port(emu) as ser:
+        ser.write(p.encode_enable_command_mode())
+        assert wait_until(lambda: emu.control_mode == 1, 0.5)
+        ser.write(p.encode_motion(0.9, 0.0))
+        time.sleep(0.1)
+        ser.write(p.encode_motion(0.9, 0.0))
+        assert 0.0 < emu.linear_mps < 0.9          # 1.5 m/s^2 -> about 0.15 m/s after 0.1 s
+
+
+def test_emulator_counts_bad_checksums_from_the_host(emu):
+    bad = bytearray(p.encode_enable_command_mode())
+    bad[13] ^= 0x10
+    with _raw_port(emu) as ser:
+        ser.write(bytes(bad))
+        assert wait_until(lambda: emu.checksum_errors == 1, 0.5)
+        assert emu.control_mode == p.CONTROL_MODE_RC
+
+
+# ------------------------------------------------------------------------------------------------ fault knobs
+
+def test_mute_base_open_times_out_with_no_bytes(emu, faults):
+    faults.drop_outgoing = True
+    with pytest.raises(DeviceTimeoutError, match="received 0 bytes"):
+        make_base(emu.port, open_timeout_s=0.2).open()
+
+
+def test_dropped_frames_while_running_make_status_stale_then_recover(base, faults):
+    base.arm()
+    faults.drop_outgoing = True
+    exc = raises_within(DeviceTimeoutError, base.status, 1.0)
+    assert "0x211" in str(exc) and base.url in str(exc)
+    with pytest.raises(DeviceTimeoutError):
+        base.command_velocity(0.1, 0.0)
+    faults.drop_outgoing = False
+    st = recovers_within(base.status, 1.0)
+    assert st.armed
+
+
+def test_missing_system_state_fails_open_naming_the_frames_that_did_arrive(emu, faults):
+    faults.drop_ids = (p.ID_SYSTEM_STATE,)
+    with pytest.raises(DeviceTimeoutError) as ei:
+        make_base(emu.port, open_timeout_s=0.2).open()
+    msg = str(ei.value)
+    assert "0x221" in msg and "0x311" in msg and "(bytes: 55 0E 02 21" in msg
+
+
+def test_missing_motion_state_makes_status_raise(base, faults):
+    faults.drop_ids = (p.ID_MOTION_STATE,)
+    exc = raises_within(DeviceTimeoutError, base.status, 1.0)
+    assert "0x221" in str(exc)
+
+
+def test_base_that_ignores_enable_command_mode_fails_arm(base, faults):
+    faults.ignore_enable = True
+    b = base
+    b.arm_timeout_s = 0.3
+    with pytest.raises(DeviceTimeoutError, match="control_mode=0"):
+        b.arm()
+    with pytest.raises(DriverStateError):
+        b.command_velocity(0.1, 0.0)
+    faults.ignore_enable = False
+    b.arm()
+    assert b.armed
+
+
+def test_all_checksums_corrupt_fails_open_and_counts_them(emu, faults):
+    faults.corrupt_checksum = True
+    with pytest.raises(DeviceTimeoutError) as ei:
+        make_base(emu.port, open_timeout_s=0.2).open()
+    msg = str(ei.value)
+    assert "0 valid frames" in msg and " 0 bad checksums" not in msg
+
+
+def test_checksum_error_keeps_driver_usable(base, faults):
+    base.arm()
+    faults.corrupt_every_n = 3
+    errors0 = base.link_stats().checksum_errors
+    t_end = time.monotonic() + 0.5
+    while time.monotonic() < t_end:
+        base.status()
+        time.sleep(0.02)
+    assert base.link_stats().checksum_errors > errors0 + 5
+    base.command_velocity(0.2, 0.0)
+    assert wait_until(lambda: base.status().linear_mps == pytest.approx(0.2), 1.0)
+
+
+def test_corrupted_link_goes_stale_then_resyncs_when_clean(base, faults):
+    faults.corrupt_checksum = True
+    raises_within(DeviceTimeoutError, base.status, 1.0)
+    faults.corrupt_checksum = False
+    recovers_within(base.status, 1.0)
+
+
+@pytest.mark.parametrize("garbage, every_n", [(b"\x00\xff\x13", 1), (b"\x55\x55\x12", 1)])
+def test_garbage_bytes_are_skipped_and_the_driver_resyncs(base, faults, garbage, every_n):
+    faults.garbage, faults.garbage_every_n = garbage, every_n
+    base.arm()
+    frames0, garbage0 = base.link_stats().frames_ok, base.link_stats().garbage_bytes
+    t_end = time.monotonic() + 0.4
+    while time.monotonic() < t_end:
+        base.status()
+        time.sleep(0.02)
+    stats = base.link_stats()
+    assert stats.garbage_bytes >= garbage0 + 3 * 10 and stats.checksum_errors == 0
+    assert stats.frames_ok > frames0 + 50
+    base.command_velocity(0.1, 0.0)
+
+
+def test_false_header_in_garbage_costs_one_frame_and_the_driver_resyncs(base, faults):
+    # "55 0E 01" swallows the next system-state frame (the C++ state machine does not re-scan); on every other
+    # tick, so system state still arrives at 25 Hz
+    faults.garbage, faults.garbage_every_n = b"\x55\x0e\x01", 2
+    errors0 = base.link_stats().checksum_errors
+    t_end = time.monotonic() + 0.4
+    while time.monotonic() < t_end:
+        base.status()
+        time.sleep(0.02)
+    assert base.link_stats().checksum_errors >= errors0 + 5
+    base.arm()
+    base.command_velocity(0.1, 0.0)
+
+
+def test_delayed_replies_within_the_timeouts_still_work(base, faults):
+    faults.delay_s = 0.1
+    t0 = time.monotonic()
+    base.arm()
+    assert time.monotonic() - t0 >= 0.1
+    base.command_velocity(0.2, 0.0)
+    assert wait_until(lambda: base.status().linear_mps > 0.0, 1.0)
+
+
+def test_delay_longer_than_the_open_timeout_fails_open(emu, faults):
+    faults.delay_s = 0.5
+    with pytest.raises(DeviceTimeoutError):
+        make_base(emu.port, open_timeout_s=0.2).open()
+
+
+def test_estop_refuses_motion_disarms_and_requires_rearm_after_clearing(base, emu, faults):
+    base.arm()
+    base.command_velocity(0.3, 0.0)
+    assert wait_until(lambda: emu.linear_mps > 0.1, 0.5)
+    faults.estop = True
+    assert wait_until(lambda: base.status().estop, 0.5)
+    assert not base.status().armed
+    with pytest.raises(DeviceReportedError, match="E-stop"):
+        base.command_velocity(0.3, 0.0)
+    with pytest.raises(DeviceReportedError, match="E-stop"):
+        base.arm()
+    assert wait_until(lambda: emu.linear_mps == 0.0, 0.2)
+    faults.estop = False
+    assert wait_until(lambda: not base.status().estop, 0.5)
+    with pytest.raises(DriverStateError, match="E-stop"):
+        base.command_velocity(0.3, 0.0)          # no resume by itself
+    base.arm()
+    base.command_velocity(0.3, 0.0)
+    assert wait_until(lambda: emu.linear_mps > 0.1, 0.5)
+
+
+def test_low_battery_is_reported_but_does_not_block_motion(base, faults):
+    faults.error_bits = p.ERROR_LOW_BATTERY
+    faults.battery_v = 10.2
+    assert wait_until(lambda: base.status().faults == ("low_battery",), 0.5)
+    st = base.status()
+    assert st.error_bits == 0x0001 and st.battery_v == pytest.approx(10.2)
+    base.arm()
+    base.command_velocity(0.1, 0.0)
+
+
+def test_motor_fault_is_a_device_reported_error_and_clears(base, emu, faults):
+    base.arm()
+    faults.error_bits = p.ERROR_MOTOR_2
+    assert wait_until(lambda: "motor_2" in base.status().faults, 0.5)
+    with pytest.raises(DeviceReportedError, match="motor_2"):
+        base.command_velocity(0.2, 0.0)
+    faults.error_bits = 0
+    assert wait_until(lambda: base.status().faults == (), 0.5)
+    base.arm()
+    base.command_velocity(0.2, 0.0)
+    assert wait_until(lambda: emu.linear_mps > 0.05, 0.5)
+
+
+def test_disconnect_is_a_connection_lost_error_and_close_still_works(base, faults):
+    base.arm()
+    base.command_velocity(0.1, 0.0)
+    faults.disconnect = True
+    exc = raises_within(ConnectionLostError, base.status, 1.0)
+    assert base.url in str(exc)
+    with pytest.raises(ConnectionLostError):
+        base.command_velocity(0.1, 0.0)
+    base.close()
+    base.close()
+
+
+# ------------------------------------------------------------------------------------------------ hardware rerun
+
+@pytest.fixture(params=["emulator", pytest.param("hardware", marks=pytest.mark.hardware)])
+def limo_url(request):
+    """The emulator's pty always; a real Limo only with --hw-limo PORT (run with -m hardware)."""
+    if request.param == "hardware":
+        url = request.config.getoption("--hw-limo")
+        if not url:
+            pytest.skip("needs --hw-limo PORT")
+        yield url
+        return
+    with LimoEmulator(RobotState()) as e:
+        yield e.port
+
+
+def test_open_status_close_on_device(limo_url):
+    b = LimoBase(limo_url, open_timeout_s=1.0, status_timeout_s=0.5)
+    b.open()
+    try:
+        st = b.status()
+        assert 0.0 < st.battery_v < 30.0
+        assert time.monotonic() - st.stamp_s < 0.5
+        assert not st.armed and isinstance(st.faults, tuple)
+        stats = b.link_stats()
+        assert stats.frames_ok > 0
+    finally:
+        b.close()
+    b.close()
