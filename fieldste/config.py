@@ -126,7 +126,7 @@ def to_dict(obj: Any) -> Any:
     return obj
 
 
-def load_yaml(cls: Type[T], source: "str | Path", path: str = "") -> T:
+def load_yaml(cls: Type[T], source: str | Path, path: str = "") -> T:
     """Load ``cls`` from a YAML file; the error names the file as well as the key path."""
     p = Path(source)
     try:

@@ -24,8 +24,16 @@ import numpy as np
 from fieldste.config import EnvConfig, load_env_config
 from fieldste.episode import inside_area, next_position, outcome
 from fieldste.features import BeliefFeatures, feature_size
-from fieldste.filter import (PlumeParams, init_state, predict, reset_rows, resample_move, std_xy, update,
-                             weighted_mean_cov)
+from fieldste.filter import (
+    PlumeParams,
+    init_state,
+    predict,
+    resample_move,
+    reset_rows,
+    std_xy,
+    update,
+    weighted_mean_cov,
+)
 from fieldste.information import mutual_information, subsample
 from fieldste.rewards import active_perception_reward, distance_term, extrinsic_reward
 from fieldste.scenarios import Scenario, sample_scenario
@@ -42,7 +50,7 @@ except ImportError:  # pragma: no cover
 class BatchSTEEnv:
     """B environments in lockstep. ``scenarios`` (optional) are used in order, cycling; else drawn from the seed."""
 
-    def __init__(self, cfg: "EnvConfig | str", batch_size: int, seed: int = 0,
+    def __init__(self, cfg: EnvConfig | str, batch_size: int, seed: int = 0,
                  scenarios: Optional[Sequence[Scenario]] = None, autoreset: bool = True):
         self.cfg = load_env_config(cfg) if isinstance(cfg, str) else cfg
         if batch_size < 1:
@@ -168,7 +176,7 @@ class STEEnv(_EnvBase):  # type: ignore[misc, valid-type]
 
     metadata = {"render_modes": []}
 
-    def __init__(self, cfg: "EnvConfig | str" = "env1", scenario: Optional[Scenario] = None):
+    def __init__(self, cfg: EnvConfig | str = "env1", scenario: Optional[Scenario] = None):
         if gym is None:  # pragma: no cover
             raise ImportError("STEEnv needs gymnasium: pip install 'fieldste[dev]'")
         self._inner = BatchSTEEnv(cfg, 1, seed=0, autoreset=False)

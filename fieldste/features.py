@@ -81,7 +81,6 @@ def em(u: np.ndarray, w: np.ndarray, mix: Mixture, iterations: int, ridge: float
        rng: Optional[np.random.Generator] = None) -> Mixture:
     """Weighted EM on ``u (B, N, 3)`` with weights ``w (B, N)`` (rows sum to one), from ``mix``."""
     b, n, _ = u.shape
-    k = mix.weights.shape[1]
     eye = np.eye(_DIM) * ridge
     for _ in range(iterations):
         logp = _log_gauss(u, mix) + np.log(np.maximum(mix.weights, 1e-300))[..., None]

@@ -35,14 +35,14 @@ class PlumeParams:
     chi_rad: np.ndarray
 
     @classmethod
-    def from_scenarios(cls, scenarios) -> "PlumeParams":
+    def from_scenarios(cls, scenarios) -> PlumeParams:
         return cls(np.array([s.tau_s for s in scenarios], float), np.array([s.D_m2_s for s in scenarios], float),
                    np.array([s.V_m_s for s in scenarios], float), np.array([s.chi_rad for s in scenarios], float))
 
-    def take(self, idx) -> "PlumeParams":
+    def take(self, idx) -> PlumeParams:
         return PlumeParams(self.tau_s[idx], self.D_m2_s[idx], self.V_m_s[idx], self.chi_rad[idx])
 
-    def set(self, b: int, other: "PlumeParams", j: int = 0) -> None:
+    def set(self, b: int, other: PlumeParams, j: int = 0) -> None:
         for name in ("tau_s", "D_m2_s", "V_m_s", "chi_rad"):
             getattr(self, name)[b] = getattr(other, name)[j]
 
@@ -269,7 +269,7 @@ class ParticleFilter:
         self._est: Optional[Estimate] = None
 
     @classmethod
-    def for_scenario(cls, cfg: EnvConfig, scenario, rng: np.random.Generator) -> "ParticleFilter":
+    def for_scenario(cls, cfg: EnvConfig, scenario, rng: np.random.Generator) -> ParticleFilter:
         return cls(cfg, PlumeParams.from_scenarios([scenario]), rng)
 
     @property

@@ -19,8 +19,13 @@ import numpy as np
 from fieldste.config import EnvConfig
 from fieldste.episode import inside_area, next_position
 from fieldste.filter import ParticleFilter, predict
-from fieldste.information import (bin_edges, bin_probabilities, mutual_information_from_probs,
-                                  predictive_entropy_from_probs, subsample)
+from fieldste.information import (
+    bin_edges,
+    bin_probabilities,
+    mutual_information_from_probs,
+    predictive_entropy_from_probs,
+    subsample,
+)
 
 
 @runtime_checkable

@@ -52,7 +52,7 @@ class Scenario:
         return json.dumps(d)
 
     @classmethod
-    def from_mapping(cls, d: dict, where: str = "scenario") -> "Scenario":
+    def from_mapping(cls, d: dict, where: str = "scenario") -> Scenario:
         if not isinstance(d, dict):
             raise ScenarioError(f"{where}: expected a JSON object, got {type(d).__name__}")
         missing = [k for k in KEYS if k not in d]
@@ -115,13 +115,13 @@ def generate_scenarios(cfg: EnvConfig, n: int, seed: int) -> List[Scenario]:
     return [sample_scenario(cfg, rng) for _ in range(n)]
 
 
-def write_scenarios(path: "str | Path", scenarios: Iterable[Scenario]) -> None:
+def write_scenarios(path: str | Path, scenarios: Iterable[Scenario]) -> None:
     with open(path, "w") as f:
         for sc in scenarios:
             f.write(sc.to_json() + "\n")
 
 
-def read_scenarios(path: "str | Path") -> List[Scenario]:
+def read_scenarios(path: str | Path) -> List[Scenario]:
     """Read a JSON Lines scenario file; a malformed line raises :class:`ScenarioError` naming its line number."""
     out: List[Scenario] = []
     p = Path(path)
@@ -132,7 +132,7 @@ def read_scenarios(path: "str | Path") -> List[Scenario]:
     for i, line in enumerate(lines, start=1):
         if not line.strip():
             continue
-        where = f"{p}:{i}"
+        where = f"{p} line {i}"
         try:
             d = json.loads(line)
         except json.JSONDecodeError as exc:

@@ -1,0 +1,55 @@
+"""The evaluation CLI: Table IV columns, JSON schema, reproducibility."""
+
+import json
+
+from mission.cli import main
+
+KEYS = {"env", "policy", "episodes", "seed", "success_rate", "mean_travel_distance_m", "mean_steps", "failures",
+        "decision_ms", "episodes_detail"}
+
+
+def _run(tmp_path, name, *extra):
+    out = tmp_path / name
+    assert main(["evaluate", "--env", "env1", "--policy", "infotaxis", "--episodes", "3", "--seed", "4",
+                 "--json", str(out), "--no-progress", *extra]) == 0
+    return json.loads(out.read_text())
+
+
+def _strip_timing(d):
+    d = dict(d)
+    d.pop("decision_ms")
+    d["episodes_detail"] = [{k: v for k, v in e.items() if k != "decision_ms_median"} for e in d["episodes_detail"]]
+    return d
+
+
+def test_json_has_the_documented_keys_and_table_is_printed(tmp_path, capsys):
+    d = _run(tmp_path, "a.json")
+    assert KEYS <= set(d)
+    assert set(d["failures"]) == {"timeout", "out_of_bounds", "wrong_estimate"}
+    assert set(d["decision_ms"]) == {"median", "p95"}
+    assert 0.0 <= d["success_rate"] <= 1.0 and d["episodes"] == 3
+    e = d["episodes_detail"][0]
+    assert {"scenario", "success", "steps", "travel_m", "estimate_xyq", "error_m"} <= set(e)
+    out = capsys.readouterr().out
+    assert "SR (%)" in out and "MTD (m)" in out and "infotaxis (paper, Table IV)" in out
+
+
+def test_same_seed_gives_the_same_json_with_any_number_of_workers(tmp_path):
+    a = _run(tmp_path, "a.json")
+    b = _run(tmp_path, "b.json", "--workers", "2")
+    assert _strip_timing(a) == _strip_timing(b)
+
+
+def test_a_scenario_file_replaces_the_seed(tmp_path):
+    sc = tmp_path / "s.jsonl"
+    assert main(["scenarios", "--env", "env1", "--n", "2", "--seed", "9", "--out", str(sc)]) == 0
+    d = _run(tmp_path, "c.json", "--scenarios", str(sc))
+    lines = [json.loads(x) for x in sc.read_text().splitlines()]
+    assert [e["scenario"] for e in d["episodes_detail"]] == lines
+
+
+def test_bad_scenario_file_is_a_clear_error(tmp_path, capsys):
+    sc = tmp_path / "s.jsonl"
+    sc.write_text('{"seed": 1}\n')
+    assert main(["evaluate", "--env", "env1", "--scenarios", str(sc), "--no-progress"]) == 2
+    assert "line 1: missing key" in capsys.readouterr().err

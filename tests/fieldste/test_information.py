@@ -1,0 +1,92 @@
+"""Eq. 19: mutual information of the next, discretised measurement."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from fieldste.config import load_env_config
+from fieldste.information import (
+    bin_edges,
+    bin_probabilities,
+    mutual_information,
+    mutual_information_from_probs,
+    predictive_entropy,
+    subsample,
+)
+
+CFG = load_env_config("env1")
+
+
+def _belief(rng, b=2, c=3, n=400):
+    logw = np.log(rng.dirichlet(np.ones(n), size=b))
+    conc = rng.gamma(0.5, 4.0, (b, c, n))
+    return conc, logw
+
+
+def test_each_particles_bin_probabilities_sum_to_one():
+    rng = np.random.default_rng(0)
+    c, logw = _belief(rng)
+    for sensor in (CFG.sensor, dataclasses.replace(CFG.sensor, clip_at_zero=True)):
+        p = bin_probabilities(c, bin_edges(c, logw, sensor, CFG.info), sensor)
+        assert p.shape[-1] == CFG.info.n_bins + 2
+        np.testing.assert_allclose(p.sum(-1), 1.0, atol=1e-12)
+        assert (p >= 0).all()
+
+
+def test_mi_is_between_zero_and_log_of_the_number_of_bins():
+    rng = np.random.default_rng(1)
+    for _ in range(5):
+        c, logw = _belief(rng)
+        mi = mutual_information(c, logw, CFG.sensor, CFG.info)
+        assert (mi >= 0).all() and (mi <= np.log(CFG.info.n_bins + 2)).all()
+
+
+def test_mi_vanishes_where_every_particle_predicts_the_same_reading():
+    rng = np.random.default_rng(2)
+    _, logw = _belief(rng)
+    c = np.full((2, 3, 400), 2.0)
+    np.testing.assert_allclose(mutual_information(c, logw, CFG.sensor, CFG.info), 0.0, atol=1e-12)
+
+
+def test_mi_equals_prior_entropy_minus_expected_posterior_entropy():
+    rng = np.random.default_rng(3)
+    c, logw = _belief(rng, b=1, c=1, n=300)
+    p = bin_probabilities(c, bin_edges(c, logw, CFG.sensor, CFG.info), CFG.sensor)[0, 0]  # (N, M)
+    w = np.exp(logw[0])
+    h = -(w * np.log(w)).sum()
+    pb = w @ p
+    post = (w[:, None] * p) / pb[None, :]
+    h_post = -(post * np.log(np.maximum(post, 1e-300))).sum(axis=0)
+    expected = h - (pb * h_post).sum()
+    assert mutual_information_from_probs(p[None, None], logw)[0, 0] == pytest.approx(expected, abs=1e-9)
+
+
+def test_a_candidate_that_separates_hypotheses_is_more_informative():
+    logw = np.log(np.full((1, 200), 1 / 200))
+    flat = np.full(200, 1.0)
+    split = np.r_[np.full(100, 0.0), np.full(100, 20.0)]
+    c = np.stack([flat, split])[None]
+    mi = mutual_information(c, logw, CFG.sensor, CFG.info)[0]
+    assert mi[1] > mi[0] + 0.5
+
+
+def test_entropy_uses_shared_edges_and_is_nonnegative():
+    rng = np.random.default_rng(4)
+    c, logw = _belief(rng)
+    h = predictive_entropy(c, logw, CFG.sensor, CFG.info)
+    assert (h >= 0).all() and (h <= np.log(CFG.info.n_bins + 2) + 1e-12).all()
+
+
+def test_subsample_is_deterministic_and_follows_the_weights():
+    rng = np.random.default_rng(5)
+    theta = rng.random((2, 1000, 3))
+    w = np.zeros((2, 1000))
+    w[:, :10] = 0.1
+    with np.errstate(divide="ignore"):
+        logw = np.log(w)
+    t1, l1 = subsample(theta, logw, 100)
+    t2, _ = subsample(theta, logw, 100)
+    np.testing.assert_array_equal(t1, t2)
+    assert t1.shape == (2, 100, 3) and np.allclose(l1, -np.log(100))
+    assert set(map(tuple, t1[0])) <= set(map(tuple, theta[0, :10]))
