@@ -111,7 +111,7 @@ class LimoBase:
         self.status_timeout_s = float(status_timeout_s)
 
         self._lock = threading.Lock()
-        self._write_lock = threading.Lock()
+        self._write_lock = threading.RLock()    # held across 'read the active command + write it'; before _lock
         self._ser: Optional[serial.SerialBase] = None
         self._stop_evt = threading.Event()
         self._threads: Tuple[threading.Thread, ...] = ()
@@ -211,11 +211,12 @@ class LimoBase:
                 self._write(p.encode_enable_command_mode())
                 last_send = now
             self._clock.sleep(0.005)
-        with self._lock:
-            self._armed = True
-            self._disarm_reason = None
-            self._cmd = (0.0, 0.0)
-        self._write(p.encode_motion(0.0, 0.0))
+        with self._write_lock:
+            with self._lock:
+                self._armed = True
+                self._disarm_reason = None
+                self._cmd = (0.0, 0.0)
+            self._write(p.encode_motion(0.0, 0.0))
 
     def disarm(self) -> None:
         """Stop (zero command) and refuse further motion until ``arm()``."""
@@ -236,20 +237,22 @@ class LimoBase:
         self._raise_device_fault()
         lin = max(-self.max_linear_mps, min(self.max_linear_mps, float(linear_mps)))
         ang = max(-self.max_angular_radps, min(self.max_angular_radps, float(angular_radps)))
-        with self._lock:
-            if not self._armed:
-                why = f" ({self._disarm_reason})" if self._disarm_reason else ""
-                raise DriverStateError(f"motion refused: base not armed{why}; call arm() first",
-                                       port=self.url)
-            self._cmd = (lin, ang)
-        self._write(p.encode_motion(lin, ang))
+        with self._write_lock:
+            with self._lock:
+                if not self._armed:
+                    why = f" ({self._disarm_reason})" if self._disarm_reason else ""
+                    raise DriverStateError(f"motion refused: base not armed{why}; call arm() first",
+                                           port=self.url)
+                self._cmd = (lin, ang)
+            self._write(p.encode_motion(lin, ang))
 
     def stop(self) -> None:
         """Clear the active command and send an explicit zero motion command."""
         self._require_open()
-        with self._lock:
-            self._cmd = (0.0, 0.0)
-        self._write(p.encode_motion(0.0, 0.0))
+        with self._write_lock:
+            with self._lock:
+                self._cmd = (0.0, 0.0)
+            self._write(p.encode_motion(0.0, 0.0))
 
     def status(self) -> BaseStatus:
         """Newest system and motion state; DeviceTimeoutError if either is older than ``status_timeout_s``."""
@@ -434,7 +437,8 @@ class LimoBase:
                     self._euler = (now, msg)
         if send_zero:
             try:
-                self._write(p.encode_motion(0.0, 0.0))
+                with self._write_lock:          # after any stream frame already being written
+                    self._write(p.encode_motion(0.0, 0.0))
             except ConnectionLostError:
                 pass
 
@@ -445,15 +449,16 @@ class LimoBase:
             next_t += period
             if next_t < time.monotonic():
                 next_t = time.monotonic() + period
-            with self._lock:
-                cmd, armed, lost = self._cmd, self._armed, self._link_error is not None
-            if lost:
-                return
-            if armed and cmd != (0.0, 0.0):
-                try:
-                    self._write(p.encode_motion(cmd[0], cmd[1]))
-                except ConnectionLostError:
+            with self._write_lock:               # a concurrent stop() cannot be overtaken by a stale frame
+                with self._lock:
+                    cmd, armed, lost = self._cmd, self._armed, self._link_error is not None
+                if lost:
                     return
+                if armed and cmd != (0.0, 0.0):
+                    try:
+                        self._write(p.encode_motion(cmd[0], cmd[1]))
+                    except ConnectionLostError:
+                        return
 
     def _shutdown(self) -> None:
         self._stop_evt.set()
