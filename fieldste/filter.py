@@ -175,13 +175,22 @@ def weighted_mean_cov(theta: np.ndarray, logw: np.ndarray) -> Tuple[np.ndarray, 
     return mean, cov
 
 
+HISTORY_BLOCK = 16
+"""Measurements evaluated per block in :func:`history_loglik`: small blocks keep the (block, N) temporaries in
+cache, about twice as fast as one (T, N) pass."""
+
+
 def history_loglik(theta: np.ndarray, hist: np.ndarray, plume: PlumeParams, sensor: SensorConfig) -> np.ndarray:
     """Sum over the measurements ``hist (T, 3)`` of log p(z_t | theta) for one environment: ``theta (N, 3)`` ->
     ``(N,)``. ``plume`` holds that environment's parameters as shape-(1,) arrays."""
-    c = concentration(hist[:, 0:1], hist[:, 1:2], theta[None, :, 0], theta[None, :, 1], theta[None, :, 2],
-                      plume.tau_s[0], plume.D_m2_s[0], plume.V_m_s[0], plume.chi_rad[0])
-    ll = log_likelihood(hist[:, 2:3], c, sensor.sigma_env, sensor.beta, sensor.clip_at_zero)
-    return ll.sum(axis=0)
+    xs, ys, q = theta[None, :, 0], theta[None, :, 1], theta[None, :, 2]
+    p = (plume.tau_s[0], plume.D_m2_s[0], plume.V_m_s[0], plume.chi_rad[0])
+    total = np.zeros(len(theta))
+    for i in range(0, len(hist), HISTORY_BLOCK):
+        h = hist[i:i + HISTORY_BLOCK]
+        c = concentration(h[:, 0:1], h[:, 1:2], xs, ys, q, *p)
+        total += log_likelihood(h[:, 2:3], c, sensor.sigma_env, sensor.beta, sensor.clip_at_zero).sum(axis=0)
+    return total
 
 
 def mcmc_move(state: FilterState, rows: np.ndarray, plume: PlumeParams, cfg: EnvConfig,

@@ -1,0 +1,140 @@
+"""Speed of the science core, single-threaded, Np = 2000 (run on demand, not part of the tests).
+
+    python bench/bench_core.py [--env env1] [--seed 0] [--repeats 30] [--json bench/results/core.json]
+
+Reports medians (ms) of: the likelihood update, resample + MCMC move with 50 / 150 / 300 stored measurements,
+the belief features, the mutual information of one candidate, one infotaxis decision (8 headings), and the
+batched environment's throughput (env-steps/s, reward and features included) at B = 1, 16, 64. All timings of one
+run are taken in one process, so ratios between them are meaningful even on a shared machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from fieldste.config import load_env_config  # noqa: E402
+from fieldste.env import BatchSTEEnv  # noqa: E402
+from fieldste.features import BeliefFeatures  # noqa: E402
+from fieldste.filter import ParticleFilter, predict, resample_move, update  # noqa: E402
+from fieldste.information import mutual_information, subsample  # noqa: E402
+from fieldste.policies import make_policy  # noqa: E402
+from fieldste.scenarios import generate_scenarios  # noqa: E402
+from fieldste.sensor import sample_measurement  # noqa: E402
+
+
+def median_ms(fn, repeats: int, setup=None) -> float:
+    times = []
+    for _ in range(repeats):
+        arg = setup() if setup else None
+        t0 = time.perf_counter()
+        fn(arg) if setup else fn()
+        times.append((time.perf_counter() - t0) * 1e3)
+    return statistics.median(times)
+
+
+def filter_after(cfg, sc, n_meas: int, seed: int) -> ParticleFilter:
+    """A filter that has taken ``n_meas`` measurements along a random walk near the source."""
+    rng = np.random.default_rng(seed)
+    pf = ParticleFilter.for_scenario(cfg, sc, rng)
+    pos = np.array(sc.start_xy_m)
+    for _ in range(n_meas):
+        z = sample_measurement(sc.concentration(*pos), cfg.sensor.sigma_env, cfg.sensor.beta, rng)
+        pf.update(pos[0], pos[1], float(z))
+        pos = np.clip(pos + rng.normal(0, 2.0, 2), 0, cfg.area_m[0])
+    return pf
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--env", default="env1")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--repeats", type=int, default=30)
+    ap.add_argument("--env-steps", type=int, default=640, help="env-steps per batch-size measurement")
+    ap.add_argument("--json", default=None)
+    args = ap.parse_args(argv)
+    from threadpoolctl import threadpool_limits
+    threadpool_limits(1)
+
+    cfg = load_env_config(args.env)
+    sc = generate_scenarios(cfg, 1, args.seed)[0]
+    out = {"env": args.env, "seed": args.seed, "n_particles": cfg.filter.n_particles, "repeats": args.repeats,
+           "machine": {"python": platform.python_version(), "numpy": np.__version__, "cpu_count": os.cpu_count(),
+                       "processor": platform.processor() or platform.machine()},
+           "median_ms": {}}
+    res = out["median_ms"]
+
+    pf = filter_after(cfg, sc, 20, args.seed)
+    xy = np.array([[30.0, 30.0]])
+    z = np.array([1.0])
+
+    def do_update():
+        st = pf.state
+        update(st, xy, z, pf.plume, cfg.sensor)
+        st.n_meas[0] -= 1  # keep the history length fixed across repeats
+    res["likelihood_update"] = median_ms(do_update, args.repeats)
+
+    for t in (50, 150, 300):
+        pft = filter_after(cfg, sc, t, args.seed)
+        saved = (pft.state.theta.copy(), pft.state.logw.copy(), pft.state.loglik.copy())
+
+        def setup(pft=pft, saved=saved):
+            pft.state.theta[:], pft.state.loglik[:] = saved[0], saved[2]
+            pft.state.logw[:] = np.log(np.r_[np.full(10, 0.1), np.full(pft.state.n_particles - 10, 1e-300)])
+        res[f"resample_move_t{t}"] = median_ms(lambda _: resample_move(pft.state, pft.plume, cfg, pft.rng),
+                                               args.repeats, setup)
+
+    pf50 = filter_after(cfg, sc, 50, args.seed)
+    feats = BeliefFeatures(cfg, 1, np.random.default_rng(0))
+    feats(pf50.state.theta, pf50.state.logw, xy)
+    res["belief_features_warm"] = median_ms(lambda: feats(pf50.state.theta, pf50.state.logw, xy), args.repeats)
+
+    def mi_one():
+        th, lw = subsample(pf50.state.theta, pf50.state.logw, cfg.info.n_particles)
+        c = predict(th, np.array([[[32.0, 30.0]]]), pf50.plume)
+        return mutual_information(c, lw, cfg.sensor, cfg.info)
+    res["mi_one_candidate"] = median_ms(mi_one, args.repeats)
+
+    pol = make_policy("infotaxis", cfg)
+    res["infotaxis_decision_8_headings"] = median_ms(lambda: pol.act(pf50, (30.0, 30.0)), args.repeats)
+
+    thr = {}
+    for b in (1, 16, 64):
+        env = BatchSTEEnv(cfg, b, seed=args.seed)
+        env.reset()
+        rng = np.random.default_rng(args.seed)
+        # a search-like driver: head roughly toward the current estimate, with noise
+        for _ in range(3):
+            env.step(rng.uniform(-np.pi, np.pi, b))
+        n_batches = max(3, args.env_steps // b)
+        per = []
+        for _ in range(n_batches):
+            a = np.arctan2(env.mean[:, 1] - env.pos[:, 1], env.mean[:, 0] - env.pos[:, 0]) + rng.normal(0, 0.7, b)
+            t0 = time.perf_counter()
+            env.step(a)
+            per.append(time.perf_counter() - t0)
+        med = statistics.median(per)
+        thr[str(b)] = {"env_steps_per_s": b / med, "ms_per_scenario_step": med / b * 1e3,
+                       "mean_env_steps_per_s": b * len(per) / sum(per)}
+    out["batched_env"] = thr
+
+    text = json.dumps(out, indent=1)
+    print(text)
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(text + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
