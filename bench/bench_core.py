@@ -91,7 +91,7 @@ def main(argv=None) -> int:
         def setup(pft=pft, saved=saved):
             pft.state.theta[:], pft.state.loglik[:] = saved[0], saved[2]
             pft.state.logw[:] = np.log(np.r_[np.full(10, 0.1), np.full(pft.state.n_particles - 10, 1e-300)])
-        res[f"resample_move_t{t}"] = median_ms(lambda _: resample_move(pft.state, pft.plume, cfg, pft.rng),
+        res[f"resample_move_t{t}"] = median_ms(lambda _, pft=pft: resample_move(pft.state, pft.plume, cfg, pft.rng),
                                                args.repeats, setup)
 
     pf50 = filter_after(cfg, sc, 50, args.seed)

@@ -68,29 +68,44 @@ def _kmeanspp(u: np.ndarray, w: np.ndarray, k: int, ridge: float, rng: np.random
     return Mixture(np.full((b, k), 1.0 / k), means, covs)
 
 
-def _log_gauss(u: np.ndarray, mix: Mixture) -> np.ndarray:
-    """log N(u_n | mu_k, Sigma_k): ``(B, K, N)``."""
+def _deviations(ut: np.ndarray, means: np.ndarray):
+    """Per-axis deviations ``d_i = u_i - mu_ki`` as three ``(B, K, N)`` arrays, from ``ut (B, 3, N)``."""
+    return [ut[:, None, i, :] - means[:, :, i, None] for i in range(_DIM)]
+
+
+def _log_gauss(ut: np.ndarray, mix: Mixture) -> np.ndarray:
+    """log N(u_n | mu_k, Sigma_k): ``(B, K, N)``, from transposed particles ``ut (B, 3, N)``.
+
+    The 3 x 3 quadratic form is written out (six products), which is several times faster than a batched matmul
+    with an inner dimension of three."""
     prec = np.linalg.inv(mix.covs)
     _, logdet = np.linalg.slogdet(mix.covs)
-    d = u[:, None, :, :] - mix.means[:, :, None, :]
-    maha = ((d @ prec) * d).sum(axis=-1)
+    d0, d1, d2 = _deviations(ut, mix.means)
+    p = [[prec[:, :, i, j, None] for j in range(_DIM)] for i in range(_DIM)]
+    maha = (d0 * (p[0][0] * d0 + 2.0 * (p[0][1] * d1 + p[0][2] * d2))
+            + d1 * (p[1][1] * d1 + 2.0 * p[1][2] * d2) + p[2][2] * d2 * d2)
     return -0.5 * (maha + logdet[..., None] + _DIM * np.log(2.0 * np.pi))
 
 
 def em(u: np.ndarray, w: np.ndarray, mix: Mixture, iterations: int, ridge: float,
        rng: Optional[np.random.Generator] = None) -> Mixture:
     """Weighted EM on ``u (B, N, 3)`` with weights ``w (B, N)`` (rows sum to one), from ``mix``."""
-    b, n, _ = u.shape
+    ut = np.ascontiguousarray(u.transpose(0, 2, 1))                            # (B, 3, N)
     eye = np.eye(_DIM) * ridge
     for _ in range(iterations):
-        logp = _log_gauss(u, mix) + np.log(np.maximum(mix.weights, 1e-300))[..., None]
+        logp = _log_gauss(ut, mix) + np.log(np.maximum(mix.weights, 1e-300))[..., None]
         resp = np.exp(logp - logsumexp(logp, axis=1, keepdims=True))          # (B, K, N)
         wr = resp * w[:, None, :]
         nk = wr.sum(axis=2)                                                  # (B, K)
         safe = np.maximum(nk, 1e-12)
         means = (wr @ u) / safe[..., None]
-        d = u[:, None, :, :] - means[:, :, None, :]
-        covs = ((d * wr[..., None]).swapaxes(-1, -2) @ d) / safe[..., None, None] + eye
+        d = _deviations(ut, means)
+        wd = [wr * di for di in d]
+        covs = np.empty(means.shape + (_DIM,))
+        for i in range(_DIM):
+            for j in range(i, _DIM):
+                covs[..., i, j] = covs[..., j, i] = (wd[i] * d[j]).sum(axis=-1) / safe
+        covs += eye
         mix = Mixture(nk / nk.sum(axis=1, keepdims=True), means, covs)
         collapsed = nk < 1e-4
         if collapsed.any():

@@ -7,8 +7,7 @@ P(b | i) sums to one (docs/conventions.md, "Discretised measurement"):
   coordinate for every C, so bins are about equally informative), from a low edge (``-z_sigmas * sigma_env``; 0 for
   a sensor that clips at zero, whose lower open bin is then exactly the censored mass at 0) to a high edge
   (the weighted ``high_quantile`` of the predicted C plus ``z_sigmas`` sigma_T there);
-- P(b | i) = Phi((e_{b+1} - C_i) / s_i) - Phi((e_b - C_i) / s_i), taken on the upper tail where that is more
-  accurate;
+- P(b | i) = Phi((e_{b+1} - C_i) / s_i) - Phi((e_b - C_i) / s_i);
 - I = sum_b sum_i w_i P(b|i) [log P(b|i) - log P(b)],  P(b) = sum_i w_i P(b|i)  (= H(w) - E_b H(w | b)),
   with log-weights in and logs of the probabilities (0 log 0 = 0).
 
@@ -52,19 +51,16 @@ def bin_edges(c: np.ndarray, logw: np.ndarray, sensor: SensorConfig, info: InfoC
 def bin_probabilities(c: np.ndarray, edges: np.ndarray, sensor: SensorConfig) -> np.ndarray:
     """P(b | i) for every candidate and particle: ``(B, C, Np, n_bins + 2)``; each row sums to one.
 
-    One normal-CDF pass: ``t = Phi(-|u|)`` is the small tail at each edge, and each bin's mass is a difference of
-    small tails (both edges on one side of the mean) or one minus two tails (edges straddle the mean)."""
-    s = sigma_total(c, sensor.sigma_env, sensor.beta)[..., None]
-    u = (edges[:, None, None, :] - c[..., None]) / s                 # (B, C, Np, n_bins + 1)
-    above = u > 0
-    t = ndtr(-np.abs(u))
+    Differences of the normal CDF at consecutive edges, with 0 and 1 at the open ends. The CDF is monotone, so no
+    bin is negative; the absolute error of a bin is about 1e-16, far below what moves the information terms."""
+    inv_s = 1.0 / sigma_total(c, sensor.sigma_env, sensor.beta)
+    u = (edges[:, None, None, :] - c[..., None]) * inv_s[..., None]   # (B, C, Np, n_bins + 1)
+    cdf = ndtr(u)
     b, k, n, m = u.shape
     p = np.empty((b, k, n, m + 1))
-    p[..., 0] = np.where(above[..., 0], 1.0 - t[..., 0], t[..., 0])
-    p[..., -1] = np.where(above[..., -1], t[..., -1], 1.0 - t[..., -1])
-    t0, t1 = t[..., :-1], t[..., 1:]
-    straddle = above[..., 1:] & ~above[..., :-1]
-    p[..., 1:-1] = np.where(straddle, 1.0 - t0 - t1, np.abs(t1 - t0))
+    p[..., 0] = cdf[..., 0]
+    np.subtract(cdf[..., 1:], cdf[..., :-1], out=p[..., 1:-1])
+    np.subtract(1.0, cdf[..., -1], out=p[..., -1])
     return p
 
 
