@@ -227,9 +227,9 @@ class EnvConfig:
     area_m: Tuple[float, float] = rng_field(lo=0.1, doc="search area width x height, m; origin at (0, 0)")
     step_m: float = rng_field(lo=1e-3, doc="fixed step length k of eq. 14, m")
     max_steps: int = rng_field(lo=1, hi=100_000)
+    plume: PlumeRanges
+    sensor: SensorConfig
     success_radius_m: float = rng_field(1.0, lo=0.0)
-    plume: PlumeRanges = field(default_factory=PlumeRanges)
-    sensor: SensorConfig = field(default_factory=SensorConfig)
     filter: FilterConfig = field(default_factory=FilterConfig)
     info: InfoConfig = field(default_factory=InfoConfig)
     features: FeatureConfig = field(default_factory=FeatureConfig)

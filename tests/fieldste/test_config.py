@@ -33,6 +33,13 @@ def test_missing_key_is_named():
         from_dict(EnvConfig, d)
 
 
+def test_missing_section_is_named():
+    d = _env1_dict()
+    del d["plume"]
+    with pytest.raises(ConfigError, match=r"^plume: missing required key"):
+        from_dict(EnvConfig, d)
+
+
 def test_wrong_type_is_named():
     d = _env1_dict()
     d["max_steps"] = "many"
