@@ -84,6 +84,30 @@ def _evaluate_run(args: argparse.Namespace) -> int:
 command("evaluate", "evaluate a policy over many episodes (Table IV columns)")((_evaluate_args, _evaluate_run))
 
 
+# ------------------------------------------------------------------------------------------------ monitor
+def _monitor_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--connect", action="append", default=None, metavar="ENDPOINT",
+                   help="zenoh endpoint to connect to (repeatable; default tcp/127.0.0.1:7447 unless --listen)")
+    p.add_argument("--listen", action="append", default=None, metavar="ENDPOINT",
+                   help="zenoh endpoint to listen on (repeatable)")
+    p.add_argument("--mode", default="peer", choices=("peer", "client"), help="zenoh session mode")
+    p.add_argument("--robot", default="*", help="robot id to watch, or * for every robot (default)")
+    p.add_argument("--once", action="store_true", help="collect for --duration s, print one snapshot and exit")
+    p.add_argument("--png", default=None, metavar="FILE", help="write the map as PNG (each refresh; at the end "
+                   "with --once)")
+    p.add_argument("--duration", type=float, default=None, metavar="S",
+                   help="seconds to collect (--once: default 2) or to run the live view (default: until Ctrl-C)")
+    p.add_argument("--interval", type=float, default=1.0, metavar="S", help="live view refresh period")
+
+
+def _monitor_run(args: argparse.Namespace) -> int:
+    from mission.monitor import run
+    return run(args)
+
+
+command("monitor", "live view of robots' telemetry over Zenoh (dashboard, PNG map)")((_monitor_args, _monitor_run))
+
+
 # ------------------------------------------------------------------------------------------------ main
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="fieldste", description="Gas source term estimation field controller")
