@@ -44,6 +44,14 @@ from drivers.scd30 import protocol as p
 
 T = TypeVar("T")
 
+_CLOCK_EPS_S = 1e-9
+
+try:  # a vanished tty also surfaces as termios.error from pyserial's flush calls
+    import termios
+    _PORT_ERRORS: Tuple[type, ...] = (serial.SerialException, OSError, termios.error)
+except ImportError:  # pragma: no cover - not POSIX
+    _PORT_ERRORS = (serial.SerialException, OSError)
+
 
 class SCD30Sensor:
     """Sensirion SCD30 (SparkFun SEN-15112, SEL pulled high) on a serial URL (device path, pty, ``socket://``).
@@ -113,7 +121,7 @@ class SCD30Sensor:
         if ser is not None:
             try:
                 ser.close()
-            except (serial.SerialException, OSError):
+            except _PORT_ERRORS:
                 pass
 
     def __enter__(self) -> SCD30Sensor:
@@ -146,7 +154,7 @@ class SCD30Sensor:
             if self.data_ready():
                 return self.read_measurement()
             remaining = deadline - self._clock.now()
-            if remaining <= 0:
+            if remaining <= _CLOCK_EPS_S:   # a clock may not advance by less (SimClock: 1e-12 s)
                 raise DeviceTimeoutError(f"no new measurement within {timeout_s:g} s (data-ready stayed 0)",
                                          port=self.url)
             self._clock.sleep(min(self.poll_s, remaining))
@@ -294,7 +302,7 @@ class SCD30Sensor:
                                      f"the slave address 0x{self.slave:02X}", port=self.url, data=bytes(buf))
                 if len(buf) >= 2:
                     need = p.expected_reply_length(request, bytes(buf[:2]))
-        except (serial.SerialException, OSError) as exc:
+        except _PORT_ERRORS as exc:
             raise ConnectionLostError(f"port failed during {hexbytes(request)}: {exc}",
                                       port=self.url) from exc
         if len(buf) < need:
@@ -314,7 +322,7 @@ class SCD30Sensor:
                 if not chunk:
                     break
                 out += chunk
-        except (serial.SerialException, OSError):
+        except _PORT_ERRORS:
             pass
         return bytes(out)
 
