@@ -10,14 +10,14 @@ import pytest
 import serial
 
 from drivers.errors import ConnectionLostError, DeviceReportedError, DeviceTimeoutError, DriverStateError
-from drivers.interfaces import BaseStatus, RobotBase
+from drivers.interfaces import BaseStatus, MonotonicClock, RobotBase
 from drivers.limo import protocol as p
 from drivers.limo.driver import LimoBase
 from sim.limo_emulator import LimoEmulator, LimoFaults
 from sim.ptylink import PtyLink
 from sim.world import RobotState
 
-STATUS_TIMEOUT_S = 0.2
+STATUS_TIMEOUT_S = 0.3
 
 
 def wait_until(pred, timeout_s: float = 1.0, dt_s: float = 0.01) -> bool:
@@ -188,7 +188,7 @@ def test_disarm_stops_and_refuses_motion(base, emu):
     base.arm()
     base.command_velocity(0.2, 0.0)
     base.disarm()
-    assert emu.last_command is not None and wait_until(lambda: emu.last_command.linear_mps == 0.0, 0.5)
+    assert wait_until(lambda: emu.last_command == p.MotionCommand(0.0, 0.0, 0.0, 0.0), 0.5)
     with pytest.raises(DriverStateError, match="disarmed by the host"):
         base.command_velocity(0.2, 0.0)
 
@@ -275,9 +275,15 @@ def test_emulator_applies_acceleration_limits(emu):
         ser.write(p.encode_enable_command_mode())
         assert wait_until(lambda: emu.control_mode == 1, 0.5)
         ser.write(p.encode_motion(0.9, 0.0))
-        time.sleep(0.1)
-        ser.write(p.encode_motion(0.9, 0.0))
-        assert 0.0 < emu.linear_mps < 0.9          # 1.5 m/s^2 -> about 0.15 m/s after 0.1 s
+        assert wait_until(lambda: emu.linear_mps > 0.0, 0.5)
+        assert emu.linear_mps < 0.5                # first ticks at 1.5 m/s^2: 0.03 m/s per 20 ms tick
+        t0 = time.monotonic()
+        while emu.linear_mps < 0.9 - 1e-9 and time.monotonic() - t0 < 2.0:
+            ser.write(p.encode_motion(0.9, 0.0))   # keep the 0.5 s command watchdog fed
+            time.sleep(0.05)
+        assert emu.linear_mps == pytest.approx(0.9)
+        assert time.monotonic() - t0 >= 0.9 / 1.5 - 0.1
+        ser.write(p.encode_motion(0.0, 0.0))
 
 
 def test_emulator_counts_bad_checksums_from_the_host(emu):
@@ -492,3 +498,14 @@ def test_open_status_close_on_device(limo_url):
     finally:
         b.close()
     b.close()
+
+
+# ------------------------------------------------------------------------------------------------ conformance
+
+def test_limo_base_passes_the_generic_base_conformance_check(emu, world):
+    from drivers.conformance import check_base
+
+    clock = MonotonicClock()
+    check_base(make_base(emu.port, clock=clock), clock)
+    assert 0.0 < world.get()[0] < 0.05                       # it moved about a centimetre, then stopped
+    assert emu.last_command == p.MotionCommand(0.0, 0.0, 0.0, 0.0)
