@@ -15,6 +15,7 @@ variance s^2 * a / (2 - a), a = 1 - exp(-interval / tau63_s) (about 0.05 at 2 s 
 
 Time advances lazily: every request and every idle tick of the thread first processes the measurement instants
 that the clock has passed, so a :class:`sim.clock.SimClock` shared with the driver gives exact, fast runs.
+``co2_source`` is called from the emulator thread (under its lock), once per measurement.
 
 Protocol: FC 03 (and 04) reads of the register table, FC 06 writes answered by a byte-identical echo, an
 unknown or read-only register -> exception 02, a value out of range -> exception 03, another function code ->
