@@ -638,6 +638,11 @@ class Telemetry:
         self._teardown()
 
     @property
+    def session(self) -> Optional[zenoh.Session]:
+        """The session publishing (None after :meth:`close`)."""
+        return self._session
+
+    @property
     def closed(self) -> bool:
         return self._session is None
 
