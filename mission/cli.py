@@ -108,6 +108,70 @@ def _monitor_run(args: argparse.Namespace) -> int:
 command("monitor", "live view of robots' telemetry over Zenoh (dashboard, PNG map)")((_monitor_args, _monitor_run))
 
 
+# ------------------------------------------------------------------------------------------------ demo
+def _demo_args(p: argparse.ArgumentParser) -> None:
+    from mission.demo import add_arguments
+    add_arguments(p)
+
+
+def _demo_run(args: argparse.Namespace) -> int:
+    from mission.demo import run_cli
+    return run_cli(args)
+
+
+command("demo", "a headless simulated mission on the embedded lab config (--hil: real drivers on emulators)")(
+    (_demo_args, _demo_run))
+
+
+# ------------------------------------------------------------------------------------------------ mission
+def _mission_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", default=None, help="mission config YAML (default: the embedded simulated one)")
+    p.add_argument("--resume", default=None, metavar="LOG", help="continue the interrupted mission of this log")
+    p.add_argument("--check", action="store_true",
+                   help="validate the config and probe each driver (open, read one sample, close); no motion")
+    p.add_argument("--out", default=None, help="run folder (default: <log.dir>/<robot_id>-<time>)")
+
+
+def _mission_run(args: argparse.Namespace) -> int:
+    from drivers.errors import DriverError
+    from mission.config import default_mission_config, load_mission_config
+    from mission.demo import ProgressPrinter
+    from mission.runner import check_drivers, run_mission
+    cfg = load_mission_config(args.config) if args.config else default_mission_config()
+    if args.check:
+        print(f"config ok: {args.config or '(embedded default)'}: env {cfg.env}, drivers {cfg.drivers.kind}, "
+              f"policy {cfg.policy.name}")
+        results = check_drivers(cfg)
+        for r in results:
+            print(f"  {'ok  ' if r.ok else 'FAIL'} {r.driver:6s} {r.detail}")
+        return 0 if all(r.ok for r in results) else 1
+    try:
+        result = run_mission(cfg, out_dir=args.out, resume_log=args.resume, progress=ProgressPrinter())
+    except DriverError as exc:
+        print(f"fieldste mission: driver error: {exc}", file=sys.stderr)
+        return 3
+    print(json.dumps({"reason": result.reason, "detail": result.detail, "log": result.log_path,
+                      **result.summary()}))
+    return 0 if result.reason in ("converged", "step_limit") else 1
+
+
+command("mission", "run (or --resume, or --check) a mission from a config")((_mission_args, _mission_run))
+
+
+# ------------------------------------------------------------------------------------------------ replay
+def _replay_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("log", help="a mission log (mission.jsonl)")
+    p.add_argument("--tol", type=float, default=1e-9, help="relative tolerance of the comparison")
+
+
+def _replay_run(args: argparse.Namespace) -> int:
+    from mission.replay import run_cli
+    return run_cli(args)
+
+
+command("replay", "recompute the estimate from a mission log and check it matches")((_replay_args, _replay_run))
+
+
 # ------------------------------------------------------------------------------------------------ main
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="fieldste", description="Gas source term estimation field controller")

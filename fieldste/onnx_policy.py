@@ -1,0 +1,123 @@
+"""A learned policy run with onnxruntime only (no torch on the robot), behind the :class:`fieldste.policies.Policy`
+interface.
+
+The model takes input ``obs``: float32 ``[N, F]`` with ``F = fieldste.features.feature_size(K)`` (the belief
+features of eq. 13, K = ``cfg.features.n_components``), and its first output is either ``[N, 1]`` (heading in
+radians, counter-clockwise from +x) or ``[N, 2]`` (a direction vector ``(dx, dy)``; heading = atan2(dy, dx)).
+The model is checked at construction: a missing file, a file onnxruntime cannot load, no ``obs`` input, a
+wrong feature size or dtype, or an output of another shape raise :class:`PolicyModelError` naming the file and
+the expected versus actual value, so a mission fails at start-up, not at its first step.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from pathlib import Path
+from typing import Optional, Sequence
+
+import numpy as np
+
+from fieldste.config import EnvConfig
+from fieldste.features import BeliefFeatures, feature_size
+from fieldste.filter import ParticleFilter
+from fieldste.policies import POLICIES
+
+INPUT_NAME = "obs"
+
+
+class PolicyModelError(ValueError):
+    """An ONNX policy model that is missing, unreadable or does not fit the feature vector."""
+
+
+def _dim_text(d) -> str:
+    return str(d) if isinstance(d, int) else f"{d!r} (symbolic)"
+
+
+class OnnxPolicy:
+    """``OnnxPolicy(model_path, cfg)``: the heading from an ONNX network on the belief features."""
+
+    name = "onnx"
+
+    def __init__(self, model_path: str | Path, cfg: EnvConfig, rng: Optional[np.random.Generator] = None,
+                 intra_op_threads: int = 1):
+        path = Path(model_path)
+        self.model_path = path
+        self.cfg = cfg
+        self.n_features = feature_size(cfg.features.n_components)
+        if not path.is_file():
+            raise PolicyModelError(f"ONNX policy model not found: {path} (expected a .onnx file taking "
+                                   f"{INPUT_NAME!r} float32 [N, {self.n_features}])")
+        data = path.read_bytes()
+        self.sha256 = hashlib.sha256(data).hexdigest()
+        import onnxruntime as ort  # runtime dependency; imported here so fieldste imports without it
+
+        opts = ort.SessionOptions()
+        opts.intra_op_num_threads = int(intra_op_threads)
+        opts.log_severity_level = 3
+        try:
+            self.session = ort.InferenceSession(data, sess_options=opts, providers=["CPUExecutionProvider"])
+        except Exception as exc:  # onnxruntime raises its own exception types for a bad file
+            raise PolicyModelError(f"{path}: not a loadable ONNX model ({type(exc).__name__}: "
+                                   f"{str(exc).strip()[:200]})") from None
+        inputs = {i.name: i for i in self.session.get_inputs()}
+        if INPUT_NAME not in inputs:
+            raise PolicyModelError(f"{path}: expected an input named {INPUT_NAME!r}, the model has "
+                                   f"{sorted(inputs)}")
+        inp = inputs[INPUT_NAME]
+        if inp.type != "tensor(float)":
+            raise PolicyModelError(f"{path}: input {INPUT_NAME!r} must be float32 (tensor(float)), got {inp.type}")
+        shape = list(inp.shape)
+        if len(shape) != 2:
+            raise PolicyModelError(f"{path}: input {INPUT_NAME!r} must be [N, {self.n_features}], got shape "
+                                   f"{shape}")
+        if isinstance(shape[1], int) and shape[1] != self.n_features:
+            raise PolicyModelError(f"{path}: input {INPUT_NAME!r} has {shape[1]} features, expected "
+                                   f"{self.n_features} (feature_size(K={cfg.features.n_components}))")
+        self.output_name = self.session.get_outputs()[0].name
+        try:
+            out = self._run(np.zeros((1, self.n_features), np.float32))
+        except PolicyModelError:
+            raise
+        except Exception as exc:
+            raise PolicyModelError(f"{path}: the model does not run on {INPUT_NAME!r} float32 "
+                                   f"[1, {self.n_features}] (input shape {[_dim_text(d) for d in shape]}): "
+                                   f"{str(exc).strip()[:200]}") from None
+        if out.ndim != 2 or out.shape[0] != 1 or out.shape[1] not in (1, 2):
+            raise PolicyModelError(f"{path}: output {self.output_name!r} must be [N, 1] (heading, rad) or "
+                                   f"[N, 2] (direction vector), got {list(out.shape)} for N = 1")
+        self.output_kind = "heading" if out.shape[1] == 1 else "vector"
+        self.features = BeliefFeatures(cfg, 1, rng if rng is not None else np.random.default_rng(0))
+        self.last_obs: Optional[np.ndarray] = None
+
+    def _run(self, obs: np.ndarray) -> np.ndarray:
+        return np.asarray(self.session.run([self.output_name], {INPUT_NAME: obs})[0])
+
+    def reset(self) -> None:
+        self.features.reset()
+        self.last_obs = None
+
+    def observation(self, pf: ParticleFilter, position_xy: Sequence[float]) -> np.ndarray:
+        """The ``[1, F]`` float32 observation (eq. 13) from the filter's particles and the position."""
+        return self.features(pf.state.theta, pf.state.logw, np.asarray(position_xy, float)[None, :])
+
+    def act(self, pf: ParticleFilter, position_xy: Sequence[float]) -> float:
+        obs = self.observation(pf, position_xy)
+        self.last_obs = obs
+        out = self._run(obs)[0]
+        if self.output_kind == "heading":
+            h = float(out[0])
+        else:
+            h = float(math.atan2(float(out[1]), float(out[0])))
+        if not math.isfinite(h):
+            raise PolicyModelError(f"{self.model_path}: the model returned a non-finite heading {out.tolist()}")
+        return h
+
+
+def _factory(cfg: EnvConfig, model_path: str | Path = "", **kwargs) -> OnnxPolicy:
+    if not model_path:
+        raise PolicyModelError("the onnx policy needs model_path (a .onnx file)")
+    return OnnxPolicy(model_path, cfg, **kwargs)
+
+
+POLICIES.setdefault("onnx", _factory)

@@ -1,0 +1,296 @@
+"""The mission configuration: frozen dataclasses loaded with :func:`fieldste.config.from_dict` (strict: unknown
+keys, wrong types and out-of-range values name the key path).
+
+``policy`` may be written as a name (``infotaxis``, ``entrotaxis``), as ``{onnx: models/policy.onnx}``, or in the
+full form ``{name: onnx, model_path: ..., n_headings: 8}``; :func:`mission_config_from_dict` normalises it.
+The embedded default (``mission/default_config.yaml``) is the lab set-up on simulated drivers and a simulated
+clock; :func:`load_mission_config` reads a file, :func:`default_mission_config` the default.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Dict, Optional, Tuple
+
+import yaml
+
+from drivers.motion import MoveLimits
+from drivers.zenoh_pose import ZenohPoseConfig
+from drivers.zenoh_session import ZenohSessionConfig
+from fieldste.config import ConfigError, EnvConfig, from_dict, load_env_config, rng_field, to_dict
+from fieldste.units import co2_mg_m3_per_ppm
+
+DEFAULT_CONFIG_PATH = Path(__file__).resolve().parent / "default_config.yaml"
+POLICY_NAMES = ("infotaxis", "entrotaxis", "onnx")
+DRIVER_KINDS = ("sim", "hil", "real")
+
+
+def _choice(default: str, choices: Tuple[str, ...], doc: str = "") -> Any:
+    return field(default=default, metadata={"choices": choices, "doc": doc})
+
+
+@dataclass(frozen=True)
+class ConversionConfig:
+    """ppm above the background -> the model's mg/m^3 (docs/mission.md, "ppm conversion").
+
+    ``ideal_gas``: factor = :func:`fieldste.units.co2_mg_m3_per_ppm` (``temperature_c``, ``pressure_hpa``), or of
+    the sample's own temperature with ``use_sensor_temperature``; ``fixed``: ``factor_mg_m3_per_ppm``."""
+
+    mode: str = _choice("ideal_gas", ("ideal_gas", "fixed"))
+    temperature_c: float = rng_field(25.0, lo=-40.0, hi=70.0)
+    pressure_hpa: float = rng_field(1013.25, lo=300.0, hi=1200.0)
+    use_sensor_temperature: bool = False
+    factor_mg_m3_per_ppm: float = rng_field(1.7989, lo=0.01, hi=100.0, doc="used when mode is fixed")
+
+    def factor(self, sample_temperature_c: Optional[float] = None) -> float:
+        """mg/m^3 per ppm for a reading taken at ``sample_temperature_c`` (used only if configured so)."""
+        if self.mode == "fixed":
+            return self.factor_mg_m3_per_ppm
+        t = self.temperature_c
+        if self.use_sensor_temperature and sample_temperature_c is not None:
+            t = float(sample_temperature_c)
+        return co2_mg_m3_per_ppm(t, self.pressure_hpa)
+
+
+@dataclass(frozen=True)
+class SamplingConfig:
+    """Timing of SETTLE and SENSE (Section V: gas released 4 min before, readings 5 s after arriving)."""
+
+    settle_s: float = rng_field(240.0, lo=0.0, hi=86400.0, doc="wait before the search; background is read")
+    recovery_s: float = rng_field(5.0, lo=0.0, hi=3600.0, doc="wait after arriving before the reading")
+    samples_to_average: int = rng_field(1, lo=1, hi=1000, doc="readings averaged into one measurement")
+    read_timeout_s: float = rng_field(10.0, lo=0.01, hi=3600.0, doc="per sensor read")
+    background: str = _choice("settle", ("settle", "fixed"),
+                              doc="settle: mean of the readings during SETTLE; fixed: background_ppm")
+    background_ppm: float = rng_field(420.0, lo=0.0, hi=40000.0, doc="used when background is fixed")
+    background_min_samples: int = rng_field(1, lo=1, hi=100000, doc="SETTLE lasts until this many are read")
+    tick_s: float = rng_field(0.1, lo=0.001, hi=10.0, doc="loop period of waits and failsafe checks")
+
+
+@dataclass(frozen=True)
+class PolicyConfig:
+    """Which policy decides the heading (``onnx`` needs ``model_path``)."""
+
+    name: str = _choice("infotaxis", POLICY_NAMES)
+    model_path: Optional[str] = None
+    n_headings: int = rng_field(8, lo=1, hi=360, doc="candidate headings of the information policies")
+
+    def validate(self, path: str) -> None:
+        if self.name == "onnx" and not self.model_path:
+            raise ConfigError(f"{path + '.' if path else ''}model_path: the onnx policy needs a model path")
+
+
+@dataclass(frozen=True)
+class KnownPlume:
+    """The plume parameters the estimator assumes (measured wind, diffusivity, lifetime); required on the real
+    robot. In simulation they come from the simulated scenario."""
+
+    tau_s: float = rng_field(lo=1e-3)
+    D_m2_s: float = rng_field(lo=1e-6)
+    V_m_s: float = rng_field(lo=0.0, hi=50.0)
+    chi_deg: float = rng_field(lo=-360.0, hi=360.0)
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Simulated drivers (``sim.sim_drivers``) on a plume world drawn from the env config with the seed, in
+    simulated time (:class:`sim.clock.SimClock`). The simulated sensor does not clip: like a real one it reads
+    the background plus noise, and the mission's converter floors the excess."""
+
+    background_ppm: float = rng_field(420.0, lo=0.0, hi=40000.0)
+    temperature_c: float = rng_field(25.0, lo=-40.0, hi=70.0)
+    gas_interval_s: float = rng_field(2.0, lo=0.01, hi=3600.0)
+    gas_tau63_s: float = rng_field(0.0, lo=0.0, hi=3600.0)
+    pose_rate_hz: float = rng_field(10.0, lo=0.1, hi=1000.0)
+    pose_noise_std_m: float = rng_field(0.0, lo=0.0, hi=10.0)
+    max_linear_mps: float = rng_field(1.0, lo=0.01, hi=10.0)
+    max_angular_radps: float = rng_field(2.0, lo=0.01, hi=20.0)
+    scenario_file: Optional[str] = None
+    scenario_index: int = rng_field(0, lo=0, doc="which scenario of the file, or of the draw from the seed")
+
+
+@dataclass(frozen=True)
+class HilConfig:
+    """The device emulators a ``hil`` mission talks to through the real drivers (real time)."""
+
+    limo_rate_hz: float = rng_field(50.0, lo=1.0, hi=1000.0)
+    scd30_interval_s: int = rng_field(2, lo=2, hi=1800)
+    scd30_tau63_s: float = rng_field(20.0, lo=1e-3, hi=3600.0)
+    scd30_repeatability_ppm: float = rng_field(10.0, lo=0.0, hi=1000.0)
+    scd30_speedup: float = rng_field(1.0, lo=0.01, hi=1000.0, doc="tests only: shortens the interval")
+    scd30_boot_s: float = rng_field(0.1, lo=0.0, hi=60.0)
+    pose_rate_hz: float = rng_field(20.0, lo=0.1, hi=1000.0)
+    zenoh_port: int = rng_field(0, lo=0, hi=65535, doc="0: a free port on 127.0.0.1")
+
+
+@dataclass(frozen=True)
+class LimoConfig:
+    url: Optional[str] = None
+    baudrate: int = rng_field(460800, lo=1200, hi=4000000)
+    open_timeout_s: float = rng_field(1.0, lo=0.01, hi=60.0)
+    stream_hz: float = rng_field(20.0, lo=10.0, hi=200.0)
+    status_timeout_s: float = rng_field(0.5, lo=0.01, hi=60.0)
+
+
+@dataclass(frozen=True)
+class SCD30Config:
+    url: Optional[str] = None
+    interval_s: int = rng_field(2, lo=2, hi=1800)
+    pressure_mbar: int = rng_field(0, lo=0, hi=1400)
+    response_timeout_s: float = rng_field(0.2, lo=0.01, hi=10.0)
+    open_timeout_s: float = rng_field(3.0, lo=0.01, hi=60.0)
+    retries: int = rng_field(2, lo=0, hi=20)
+    poll_s: float = rng_field(0.1, lo=0.001, hi=10.0)
+
+
+@dataclass(frozen=True)
+class DriversConfig:
+    """``sim``: simulated drivers; ``hil``: the real drivers against the emulators (ptys, Zenoh on loopback);
+    ``real``: the real drivers on ``limo.url``, ``scd30.url`` and the ``pose`` Zenoh session."""
+
+    kind: str = _choice("sim", DRIVER_KINDS)
+    sim: SimConfig = field(default_factory=SimConfig)
+    hil: HilConfig = field(default_factory=HilConfig)
+    limo: LimoConfig = field(default_factory=LimoConfig)
+    scd30: SCD30Config = field(default_factory=SCD30Config)
+    pose: Optional[ZenohPoseConfig] = None
+
+    def validate(self, path: str) -> None:
+        pre = f"{path}." if path else ""
+        if self.kind == "real":
+            if not self.limo.url:
+                raise ConfigError(f"{pre}limo.url: required for real drivers (e.g. /dev/ttyTHS1)")
+            if not self.scd30.url:
+                raise ConfigError(f"{pre}scd30.url: required for real drivers (e.g. /dev/scd30)")
+            if self.pose is None:
+                raise ConfigError(f"{pre}pose: required for real drivers (the FAST-LIO2 Zenoh session)")
+
+
+@dataclass(frozen=True)
+class FailsafeConfig:
+    """Thresholds of the failsafe arbiter (docs/mission.md, "Failsafes")."""
+
+    pose_max_age_s: float = rng_field(1.0, lo=0.001, hi=600.0, doc="older: HOLD")
+    pose_lost_s: float = rng_field(10.0, lo=0.001, hi=3600.0, doc="older: STOP")
+    pose_jump_m: float = rng_field(0.5, lo=0.0, hi=100.0, doc="unexplained displacement beyond max speed: HOLD")
+    max_speed_mps: float = rng_field(1.5, lo=0.01, hi=20.0, doc="fastest the robot can really move")
+    sensor_errors_warn: int = rng_field(1, lo=1, hi=10000)
+    sensor_errors_hold: int = rng_field(3, lo=1, hi=10000)
+    sensor_errors_stop: int = rng_field(10, lo=1, hi=10000)
+    base_timeout_s: float = rng_field(1.0, lo=0.001, hi=600.0, doc="no base status this long: HOLD")
+    geofence_margin_m: float = rng_field(0.0, lo=0.0, hi=10.0, doc="moves keep this far inside the area")
+    outside_tolerance_m: float = rng_field(0.5, lo=0.0, hi=100.0, doc="pose further outside: STOP")
+    clear_s: float = rng_field(1.0, lo=0.0, hi=600.0, doc="a condition must be clear this long to release")
+    hold_timeout_s: float = rng_field(120.0, lo=0.0, hi=86400.0, doc="a HOLD longer than this: STOP")
+
+    def validate(self, path: str) -> None:
+        pre = f"{path}." if path else ""
+        if not self.sensor_errors_warn <= self.sensor_errors_hold <= self.sensor_errors_stop:
+            raise ConfigError(f"{pre}sensor_errors_*: need warn <= hold <= stop, got {self.sensor_errors_warn}, "
+                              f"{self.sensor_errors_hold}, {self.sensor_errors_stop}")
+        if self.pose_lost_s < self.pose_max_age_s:
+            raise ConfigError(f"{pre}pose_lost_s: must be >= pose_max_age_s ({self.pose_max_age_s})")
+
+
+@dataclass(frozen=True)
+class TelemetryConfig:
+    """Zenoh telemetry (mission/telemetry.py) and remote commands (abort, pause, resume)."""
+
+    enabled: bool = False
+    session: Optional[ZenohSessionConfig] = None
+    remote_commands: bool = False
+    command_key: Optional[str] = None   # default: fieldste/<robot_id>/command
+
+    def validate(self, path: str) -> None:
+        if self.enabled and self.session is None:
+            raise ConfigError(f"{path + '.' if path else ''}session: telemetry needs a zenoh session")
+
+
+@dataclass(frozen=True)
+class LogConfig:
+    dir: str = "runs"
+    fsync: bool = False
+
+
+@dataclass(frozen=True)
+class MissionConfig:
+    """One mission: the science set-up (env), the robot, timing, conversion, policy, drivers and safety."""
+
+    env: str = "lab"
+    robot_id: str = "limo1"
+    seed: int = rng_field(0, lo=0)
+    max_steps: Optional[int] = rng_field(None, lo=1, hi=100000, doc="override the env config's step limit")
+    sampling: SamplingConfig = field(default_factory=SamplingConfig)
+    conversion: ConversionConfig = field(default_factory=ConversionConfig)
+    policy: PolicyConfig = field(default_factory=PolicyConfig)
+    plume: Optional[KnownPlume] = None
+    drivers: DriversConfig = field(default_factory=DriversConfig)
+    motion: MoveLimits = field(default_factory=MoveLimits)
+    failsafe: FailsafeConfig = field(default_factory=FailsafeConfig)
+    telemetry: TelemetryConfig = field(default_factory=TelemetryConfig)
+    log: LogConfig = field(default_factory=LogConfig)
+
+    def validate(self, path: str) -> None:
+        if self.drivers.kind == "real" and self.plume is None:
+            raise ConfigError(f"{path + '.' if path else ''}plume: the real robot needs the plume parameters "
+                              f"(tau_s, D_m2_s, V_m_s, chi_deg)")
+        if not self.robot_id or "/" in self.robot_id or "*" in self.robot_id:
+            raise ConfigError(f"{path + '.' if path else ''}robot_id: {self.robot_id!r} must be a non-empty "
+                              f"key chunk (no '/' or '*')")
+
+    def env_config(self) -> EnvConfig:
+        """The env config, with ``max_steps`` overridden if set."""
+        env = load_env_config(self.env)
+        if self.max_steps is not None:
+            env = dataclasses.replace(env, max_steps=self.max_steps)
+        return env
+
+    def to_dict(self) -> Dict[str, Any]:
+        return to_dict(self)
+
+
+def _normalise_policy(data: Dict[str, Any]) -> Dict[str, Any]:
+    pol = data.get("policy")
+    if isinstance(pol, str):
+        data["policy"] = {"name": pol}
+    elif isinstance(pol, dict) and "onnx" in pol:
+        rest = {k: v for k, v in pol.items() if k != "onnx"}
+        data["policy"] = {"name": "onnx", "model_path": pol["onnx"], **rest}
+    return data
+
+
+def mission_config_from_dict(data: Any) -> MissionConfig:
+    if not isinstance(data, dict):
+        raise ConfigError(f"MissionConfig: expected a mapping, got {type(data).__name__}")
+    data = _normalise_policy(copy.deepcopy(data))
+    cfg = from_dict(MissionConfig, data)
+    cfg.env_config()  # an unknown env fails here, at load time
+    return cfg
+
+
+def load_mission_config(source: str | Path) -> MissionConfig:
+    """A mission config from YAML; errors name the file and the key path."""
+    p = Path(source)
+    try:
+        data = yaml.safe_load(p.read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"mission config not found: {p}") from None
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{p}: not valid YAML: {exc}") from None
+    try:
+        cfg = mission_config_from_dict(data)
+    except ConfigError as exc:
+        raise ConfigError(f"{p}: {exc}") from None
+    if cfg.policy.model_path and not Path(cfg.policy.model_path).is_absolute():
+        rel = (p.parent / cfg.policy.model_path)
+        if rel.exists() and not Path(cfg.policy.model_path).exists():
+            cfg = dataclasses.replace(cfg, policy=dataclasses.replace(cfg.policy, model_path=str(rel)))
+    return cfg
+
+
+def default_mission_config() -> MissionConfig:
+    """The embedded default: the lab set-up, simulated drivers, simulated clock."""
+    return mission_config_from_dict(yaml.safe_load(DEFAULT_CONFIG_PATH.read_text()))

@@ -1,0 +1,186 @@
+"""The mission log: append-only JSON Lines, one record per line, flushed (and optionally fsync'ed) per record, so a
+crash loses nothing already written.
+
+Every record has ``type`` and ``t_s`` (the mission clock) and ``wall`` (Unix time). The first record is the
+``header`` (format, software version, config, env, policy and model sha256, driver identities, seed, the known
+plume parameters, the simulated truth if any). Then ``phase``, ``pose``, ``sample`` (each raw sensor reading),
+``sensor_error``, ``background``, ``measurement`` (what the filter was given: position, raw ppm, background,
+factor, z in mg/m^3), ``filter`` (summary after an update), ``decision`` (heading, correction, computation
+time), ``move``, ``failsafe`` (a condition changed), ``command`` (operator), ``resume``, ``result``.
+
+:func:`read_log` tolerates a truncated last line (a crash mid-write); a malformed line elsewhere is an error.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Dict, Iterator, List, Optional
+
+LOG_FORMAT = "fieldste-mission-log/1"
+LOG_NAME = "mission.jsonl"
+
+
+class LogError(ValueError):
+    """A mission log that cannot be read (names the file and line)."""
+
+
+def software_version() -> str:
+    try:
+        from importlib.metadata import version
+        return version("fieldste")
+    except Exception:  # not installed as a distribution (a source checkout)
+        return "0+unknown"
+
+
+def file_sha256(path: str | Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 16), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def _clean(v: Any) -> Any:
+    """JSON-safe: non-finite floats become strings ("nan", "inf")."""
+    if isinstance(v, float) and not math.isfinite(v):
+        return str(v)
+    if isinstance(v, dict):
+        return {str(k): _clean(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_clean(x) for x in v]
+    if hasattr(v, "item") and callable(v.item):  # numpy scalars
+        return _clean(v.item())
+    return v
+
+
+def _is_record(data: bytes) -> bool:
+    try:
+        rec = json.loads(data.decode("utf-8"))
+    except ValueError:
+        return False
+    return isinstance(rec, dict) and "type" in rec
+
+
+class MissionLog:
+    """Writer. ``open()`` appends to ``path`` (creating it). A torn last line left by a crash is cut off first
+    (a partial record was never committed); a complete record that only lost its newline gets it back."""
+
+    def __init__(self, path: str | Path, fsync: bool = False):
+        self.path = Path(path)
+        self.fsync = bool(fsync)
+        self._f = None
+        self.records_written = 0
+        self.torn_bytes_dropped = 0
+
+    def open(self) -> MissionLog:
+        if self._f is not None:
+            return self
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        if self.path.exists():
+            data = self.path.read_bytes()
+            if data and not data.endswith(b"\n"):
+                keep = data.rfind(b"\n") + 1
+                if _is_record(data[keep:]):       # complete, only its newline was lost: keep it
+                    with open(self.path, "ab") as f:
+                        f.write(b"\n")
+                else:
+                    self.torn_bytes_dropped = len(data) - keep
+                    with open(self.path, "r+b") as f:
+                        f.truncate(keep)
+        self._f = open(self.path, "a", encoding="utf-8")
+        return self
+
+    def write(self, rtype: str, t_s: float, **fields: Any) -> Dict[str, Any]:
+        if self._f is None:
+            raise LogError(f"{self.path}: write() before open() or after close()")
+        rec = {"type": rtype, "t_s": t_s, "wall": time.time()}
+        rec.update(fields)
+        line = json.dumps(_clean(rec), separators=(",", ":"), allow_nan=False)
+        self._f.write(line + "\n")
+        self._f.flush()
+        if self.fsync:
+            os.fsync(self._f.fileno())
+        self.records_written += 1
+        return rec
+
+    @property
+    def is_open(self) -> bool:
+        return self._f is not None
+
+    def close(self) -> None:
+        f, self._f = self._f, None
+        if f is not None:
+            f.flush()
+            if self.fsync:
+                os.fsync(f.fileno())
+            f.close()
+
+    def __enter__(self) -> MissionLog:
+        return self.open()
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+@dataclass
+class LogContents:
+    path: Path
+    records: List[Dict[str, Any]]
+    truncated: bool            # the last line was incomplete (ignored)
+
+    @property
+    def header(self) -> Dict[str, Any]:
+        return self.records[0]
+
+    def of(self, rtype: str) -> List[Dict[str, Any]]:
+        return [r for r in self.records if r.get("type") == rtype]
+
+    def last(self, rtype: str) -> Optional[Dict[str, Any]]:
+        for r in reversed(self.records):
+            if r.get("type") == rtype:
+                return r
+        return None
+
+    @property
+    def finished(self) -> bool:
+        return self.last("result") is not None
+
+
+def iter_lines(path: Path) -> Iterator[str]:
+    with open(path, encoding="utf-8", errors="replace") as f:
+        yield from f
+
+
+def read_log(path: str | Path) -> LogContents:
+    """All records; a last line without its newline (or not valid JSON) is dropped and flagged."""
+    p = Path(path)
+    if not p.exists():
+        raise FileNotFoundError(f"mission log not found: {p}")
+    lines = list(iter_lines(p))
+    records: List[Dict[str, Any]] = []
+    truncated = False
+    for n, line in enumerate(lines, 1):
+        last = n == len(lines)
+        if not line.strip():
+            continue
+        try:
+            rec = json.loads(line)
+            if not isinstance(rec, dict) or "type" not in rec:
+                raise ValueError("not a record object with a 'type'")
+        except ValueError as exc:
+            if last:
+                truncated = True
+                break
+            raise LogError(f"{p}:{n}: malformed record ({exc}): {line[:80]!r}") from None
+        records.append(rec)   # a complete record without its newline is kept (the writer restores the newline)
+    if not records or records[0].get("type") != "header":
+        raise LogError(f"{p}: the first record is not a header")
+    if records[0].get("format") != LOG_FORMAT:
+        raise LogError(f"{p}: format {records[0].get('format')!r}, expected {LOG_FORMAT!r}")
+    return LogContents(p, records, truncated)
