@@ -102,10 +102,9 @@ def check_base(base: RobotBase, clock: Clock, speed_mps: float = 0.02, move_s: f
         _check_status(what, st1, t0, clock)
         if not st1.armed:
             raise _fail(what, "status().armed is False after arm()")
-        t_end = clock.now() + move_s
-        while clock.now() < t_end:
-            base.command_velocity(speed_mps, 0.0)  # resent at 1/tick_s, as a watchdog expects
-            clock.sleep(min(tick_s, max(0.0, t_end - clock.now())))
+        for _ in range(max(1, int(math.ceil(move_s / tick_s - 1e-9)))):
+            base.command_velocity(speed_mps, 0.0)  # resent every tick_s, as a watchdog expects
+            clock.sleep(tick_s)
         base.stop()
         t_settle = clock.now() + settle_s
         st2 = base.status()

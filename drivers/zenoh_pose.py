@@ -375,7 +375,7 @@ class ZenohPoseSource:
                 if ok:
                     break
                 now = self.clock.now()
-                if now >= deadline:
+                if now >= deadline - 1e-9:
                     raise DeviceTimeoutError(self._no_pose_text(now - t0),
                                              port=f"{self.key} via {self.endpoint}")
                 self.clock.sleep(min(self._poll_s, deadline - now))

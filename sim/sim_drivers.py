@@ -85,10 +85,16 @@ def _limit(v: Optional[float]) -> float:
     return math.inf if v is None else float(v)
 
 
-def _approach(current: float, target: float, max_step: float) -> float:
-    if max_step <= 0 or math.isinf(max_step):
-        return target
-    return current + max(-max_step, min(max_step, target - current))
+def _ramp(v0: float, target: float, accel: float, dt: float) -> Tuple[float, float]:
+    """Velocity after ``dt`` moving toward ``target`` at most at ``accel``, and the mean velocity over ``dt``."""
+    dv = target - v0
+    if math.isinf(accel) or dv == 0.0:
+        return target, target
+    t_ramp = abs(dv) / accel
+    if t_ramp >= dt:
+        v1 = v0 + math.copysign(accel * dt, dv)
+        return v1, 0.5 * (v0 + v1)
+    return target, (0.5 * (v0 + target) * t_ramp + target * (dt - t_ramp)) / dt
 
 
 class SimBase(_Lifecycle):
@@ -219,13 +225,12 @@ class SimBase(_Lifecycle):
             blocked = self._estop or not self._armed or (self._error_bits & MOTION_BLOCKING_BITS)
             tv, tw = (0.0, 0.0) if blocked else self._cmd
             v0, w0 = self._vel
-            v = _approach(v0, tv, self.max_linear_accel_mps2 * dt)
-            w = _approach(w0, tw, self.max_angular_accel_radps2 * dt)
+            v, vm = _ramp(v0, tv, self.max_linear_accel_mps2, dt)
+            w, wm = _ramp(w0, tw, self.max_angular_accel_radps2, dt)
             self._vel = (v, w)
-        if v0 == v == 0.0 and w0 == w == 0.0:
+        if vm == 0.0 and wm == 0.0:
             return
         x, y, yaw = self.world.robot.get()
-        vm, wm = 0.5 * (v0 + v), 0.5 * (w0 + w)
         mid = yaw + 0.5 * wm * dt
         self.world.robot.set(x + vm * math.cos(mid) * dt, y + vm * math.sin(mid) * dt, yaw + wm * dt)
 
@@ -326,7 +331,7 @@ class SimGasSensor(_Lifecycle):
                     raise InvalidReadingError(f"CO2 reading is {s.co2_ppm}", port=self.name)
                 return s
             now = self.clock.now()
-            if now >= deadline - 1e-12:
+            if now >= deadline - 1e-9:
                 raise DeviceTimeoutError(f"no new sample within {timeout_s} s (interval {self.interval_s} s)",
                                          port=self.name)
             self.clock.sleep(min(deadline - now, max(due - now, 1e-3)))
