@@ -328,6 +328,8 @@ class ZenohPoseSource:
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
         t = self.clock.now()
+        if sample.kind != zenoh.SampleKind.PUT:
+            return
         payload = sample.payload.to_bytes()
         try:
             msg = _decode(payload, self.key)

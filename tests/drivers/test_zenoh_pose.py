@@ -258,7 +258,7 @@ def test_open_without_publisher_times_out_naming_key_and_endpoint(link):
 def test_open_with_only_garbage_times_out_and_says_so(link, state):
     with PosePublisher(link[0], state, rate_hz=RATE_HZ, transform=TF) as pub:
         pub.faults.garbage = True
-        src = make_source(link[1], open_timeout_s=0.5)
+        src = make_source(link[1], open_timeout_s=1.5)   # a loopback connect now and then takes 0.5 s
         with pytest.raises(DeviceTimeoutError, match="undecodable sample"):
             src.open()
         src.close()
