@@ -17,28 +17,17 @@ import numpy as np
 
 from drivers.errors import DeviceReportedError, DeviceTimeoutError, DriverStateError, InvalidReadingError
 from drivers.interfaces import BaseStatus, GasSample, Pose2D
+from drivers.limo.protocol import ERROR_BITS, MOTION_BLOCKING_ERRORS, decode_error_bits
 from fieldste.config import SensorConfig
 from fieldste.sensor import sample_measurement
 from sim.clock import SimClock
 from sim.world import PlumeWorld
 
-# The Limo's 0x211 error-code bits (reference §1.5), named as BaseStatus.faults reports them.
-LIMO_FAULT_BITS: Dict[str, int] = {
-    "low_battery": 0x0001, "battery_warning": 0x0002, "rc_lost": 0x0004,
-    "motor_1": 0x0008, "motor_2": 0x0010, "motor_3": 0x0020, "motor_4": 0x0040,
-    "steering_encoder": 0x0080, "motor_driver": 0x0100, "comm": 0x0200,
-}
-MOTION_BLOCKING_BITS = 0x0008 | 0x0010 | 0x0020 | 0x0040 | 0x0100
-
-
-def fault_names(bits: int) -> Tuple[str, ...]:
-    """Names of the set bits, in bit order; unknown bits as ``bit_<n>``."""
-    names = [n for n, b in sorted(LIMO_FAULT_BITS.items(), key=lambda kv: kv[1]) if bits & b]
-    known = 0
-    for b in LIMO_FAULT_BITS.values():
-        known |= b
-    names += [f"bit_{i}" for i in range(16) if bits & ~known & (1 << i)]
-    return tuple(names)
+# The Limo's 0x211 error-code bits, named exactly as the real driver reports them in BaseStatus.faults (one table,
+# in drivers.limo.protocol), so failsafes behave the same in simulation and on the robot.
+LIMO_FAULT_BITS: Dict[str, int] = {name: bit for bit, name in ERROR_BITS}
+MOTION_BLOCKING_BITS = MOTION_BLOCKING_ERRORS
+fault_names = decode_error_bits
 
 
 def _fault_bits(faults: Iterable[Union[str, int]]) -> int:

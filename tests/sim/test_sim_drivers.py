@@ -169,7 +169,7 @@ def test_low_battery_alone_is_reported_but_does_not_stop_motion(base, clock):
 
 
 def test_fault_names_decode_unknown_bits_and_reject_unknown_names(base):
-    assert fault_names(0x0401) == ("low_battery", "bit_10")
+    assert fault_names(0x0401) == ("low_battery", "bit_0x0400")
     base.open()
     with pytest.raises(ValueError, match="unknown fault"):
         base.set_fault("flat_tyre")
