@@ -7,7 +7,7 @@
   model from the zenoh callbacks.
 - :func:`render_snapshot` (pure) is the terminal dashboard's text; :func:`render_map` draws trajectory, belief
   points, estimate (with its std_xy circle) and current pose of every robot as an RGB array and
-  :func:`write_map_png` writes it as PNG.
+  :func:`write_map_png` writes it as PNG (with :func:`mission.plot.write_png`).
 
 The monitor only reads (it declares no publisher), so it works behind ``deploy/zenoh-monitor-acl.json5``.
 """
@@ -16,10 +16,8 @@ from __future__ import annotations
 
 import argparse
 import math
-import struct
 import sys
 import threading
-import zlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Dict, List, Mapping, Optional, Sequence, Tuple, Union
@@ -30,6 +28,7 @@ import zenoh
 from drivers.errors import DriverError
 from drivers.interfaces import Clock, MonotonicClock
 from drivers.zenoh_session import ZenohSessionConfig, open_session
+from mission.plot import write_png
 from mission.telemetry import (
     ALIVE,
     PREFIX,
@@ -302,7 +301,7 @@ def render_snapshot(view: Union[Mapping[str, RobotView], RobotView], now_s: Opti
 
 # ---------------------------------------------------------------------------------------------------------------
 # The map picture
-# TODO(merge): draw through mission/plot.py's PNG writer once it exists; this is a tiny local stand-in.
+# Written with mission/plot.py's PNG writer; the canvas here takes any bounds and several robots.
 
 _PALETTE = ((31, 119, 180), (214, 39, 40), (44, 160, 44), (148, 103, 189), (255, 127, 14), (23, 190, 207))
 
@@ -401,28 +400,10 @@ def render_map(views: Mapping[str, RobotView], size_px: int = 480,
     return cv.img
 
 
-def png_bytes(rgb: np.ndarray) -> bytes:
-    """A PNG (8-bit RGB, no filter, zlib) of an ``(H, W, 3)`` uint8 array."""
-    img = np.ascontiguousarray(rgb, np.uint8)
-    if img.ndim != 3 or img.shape[2] != 3:
-        raise ValueError(f"expected an (H, W, 3) array, got shape {img.shape}")
-    h, w = img.shape[:2]
-    raw = b"".join(b"\x00" + img[r].tobytes() for r in range(h))
-
-    def chunk(tag: bytes, data: bytes) -> bytes:
-        return struct.pack(">I", len(data)) + tag + data + struct.pack(">I", zlib.crc32(tag + data) & 0xFFFFFFFF)
-
-    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0))
-            + chunk(b"IDAT", zlib.compress(raw, 6)) + chunk(b"IEND", b""))
-
-
 def write_map_png(views: Mapping[str, RobotView], path: Union[str, Path], size_px: int = 480,
                   area_m: Optional[Sequence[float]] = None) -> Path:
     """Write :func:`render_map` as a PNG file (parent folders created) and return its path."""
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    p.write_bytes(png_bytes(render_map(views, size_px, area_m)))
-    return p
+    return write_png(path, render_map(views, size_px, area_m))
 
 
 # ---------------------------------------------------------------------------------------------------------------

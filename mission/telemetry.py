@@ -31,7 +31,8 @@ Runner API (everything else is internal)::
     tel.stats(); tel.close()                           # close undeclares; closes the session only if it opened it
 
 ``session`` is an open ``zenoh.Session`` (shared, not closed by :meth:`Telemetry.close`) or a
-:class:`drivers.zenoh_session.ZenohSessionConfig` (opened and closed here). Publishing never blocks the mission
+:class:`drivers.zenoh_session.ZenohSessionConfig` (opened and closed here; ``acl_file=`` then applies the
+monitor ACL to it, see :func:`open_telemetry_session`). Publishing never blocks the mission
 (congestion control DROP) and a zenoh failure is counted, not raised. Commands are accepted only when
 ``commands_enabled`` and only on ``command_key`` (default ``fieldste/<id>/cmd``); malformed or unknown ones are
 counted and dropped inside the zenoh callback, which never raises. :func:`open_telemetry_session` opens a
@@ -476,7 +477,8 @@ class Telemetry:
 
     def __init__(self, session: Union[zenoh.Session, ZenohSessionConfig], robot_id: str,
                  commands_enabled: bool = False, command_key: Optional[str] = None, *,
-                 clock: Optional[Clock] = None, max_queued_commands: int = 32):
+                 clock: Optional[Clock] = None, acl_file: Optional[Union[str, Path]] = None,
+                 max_queued_commands: int = 32):
         self.robot_id = check_robot_id(robot_id)
         self.commands_enabled = bool(commands_enabled)
         self.command_key = key_for(robot_id, CMD) if command_key is None else str(command_key)
@@ -492,7 +494,10 @@ class Telemetry:
         self._last_pub_error: Optional[str] = None
         self._last_rejection: Optional[str] = None
         self._owns = isinstance(session, ZenohSessionConfig)
-        self._session: Optional[zenoh.Session] = open_session(session) if self._owns else session  # type: ignore
+        if acl_file is not None and not self._owns:
+            raise ValueError("acl_file applies to a session Telemetry opens: pass a ZenohSessionConfig")
+        self._session: Optional[zenoh.Session] = (
+            open_telemetry_session(session, acl_file) if self._owns else session)  # type: ignore[arg-type]
         self._pubs: Dict[str, Any] = {}
         self._token: Any = None
         self._cmd_sub: Any = None

@@ -13,7 +13,8 @@ import pytest
 
 from drivers.zenoh_session import ZenohSessionConfig, free_tcp_port, loopback_pair, open_session, tcp_endpoint
 from mission.cli import main
-from mission.monitor import Monitor, MonitorModel, png_bytes, render_map, render_snapshot, write_map_png
+from mission.monitor import Monitor, MonitorModel, render_map, render_snapshot, write_map_png
+from mission.plot import png_bytes
 from mission.telemetry import (
     EstimateMsg,
     HealthMsg,

@@ -296,11 +296,10 @@ def test_the_acl_file_parses_in_zenoh_and_enables_default_deny():
 @pytest.mark.parametrize("acl, delivered", [(ACL_FILE, False), (None, True)], ids=["with-acl", "without-acl"])
 def test_a_monitor_command_reaches_the_robot_only_without_the_acl(acl, delivered):
     ep = tcp_endpoint(free_tcp_port())
-    robot = open_telemetry_session(ZenohSessionConfig(listen=(ep,)), acl_file=acl)
+    tel = Telemetry(ZenohSessionConfig(listen=(ep,)), "limo1", commands_enabled=True, acl_file=acl)
     monitor = open_session(ZenohSessionConfig(connect=(ep,)))
     phases = []
     sub = monitor.declare_subscriber("fieldste/*/**", lambda s: phases.append(str(s.key_expr)))
-    tel = Telemetry(robot, "limo1", commands_enabled=True)
     try:
         time.sleep(SETTLE_S)
         tel.publish_phase("SENSE")
@@ -313,4 +312,16 @@ def test_a_monitor_command_reaches_the_robot_only_without_the_acl(acl, delivered
         tel.close()
         sub.undeclare()
         monitor.close()
-        robot.close()
+
+
+def test_an_open_telemetry_session_applies_the_acl_and_a_shared_session_refuses_acl_file(sessions):
+    cfg = ZenohSessionConfig(listen=(tcp_endpoint(free_tcp_port()),))
+    sess = open_telemetry_session(cfg, acl_file=ACL_FILE)
+    try:
+        assert not sess.is_closed()
+    finally:
+        sess.close()
+    with pytest.raises(ValueError, match="not a valid zenoh config"):
+        open_telemetry_session(cfg, acl_file=Path(__file__))
+    with pytest.raises(ValueError, match="acl_file applies to a session Telemetry opens"):
+        Telemetry(sessions[0], "limo1", acl_file=ACL_FILE)
