@@ -12,6 +12,7 @@ import time
 from dataclasses import dataclass
 from typing import Protocol, Tuple, runtime_checkable
 
+
 @runtime_checkable
 class Clock(Protocol):
     """An injectable monotonic clock (seconds). Every wait goes through ``sleep`` so a simulated clock can run a

@@ -17,6 +17,7 @@ import zenoh
 from drivers.zenoh_session import ZenohSessionConfig, free_tcp_port, open_session, tcp_endpoint
 from mission.monitor import Monitor
 from mission.telemetry import Telemetry
+from tests.waiting import wait_until
 
 ROOT = Path(__file__).resolve().parents[2]
 DEPLOY = ROOT / "deploy"
@@ -26,13 +27,6 @@ SYSTEM_PATHS = [Path("/etc/udev/rules.d/99-fieldste.rules"), Path("/etc/systemd/
                 Path("/etc/fieldste"), Path("/opt/fieldste")]
 
 
-def wait_until(pred, timeout_s: float = 3.0) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if pred():
-            return True
-        time.sleep(0.01)
-    return pred()
 
 
 def dry_run(*args: str) -> subprocess.CompletedProcess:

@@ -21,18 +21,12 @@ from drivers.zenoh_session import (
 from fieldste.config import ConfigError, from_dict
 from sim.pose_publisher import PosePublisher
 from sim.world import RobotState
+from tests.waiting import wait_until
 
 RATE_HZ = 50.0
 TF = FrameTransform(origin_x_m=1.0, origin_y_m=2.0, rotation_rad=0.5)
 
 
-def wait_until(pred, timeout_s: float = 2.0) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if pred():
-            return True
-        time.sleep(0.01)
-    return pred()
 
 
 @pytest.fixture

@@ -25,17 +25,11 @@ from mission.telemetry import (
     encode_command,
     encode_payload,
 )
+from tests.waiting import wait_until
 
 SETTLE_S = 0.4
 
 
-def wait_until(pred, timeout_s: float = 3.0) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if pred():
-            return True
-        time.sleep(0.01)
-    return pred()
 
 
 def read_png(data: bytes):

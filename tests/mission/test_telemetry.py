@@ -38,6 +38,7 @@ from mission.telemetry import (
     subscription_key,
     topic_of,
 )
+from tests.waiting import wait_until
 
 ACL_FILE = Path(__file__).resolve().parents[2] / "deploy" / "zenoh-monitor-acl.json5"
 SETTLE_S = 0.4          # declarations propagate asynchronously (reference §4.2)
@@ -54,13 +55,6 @@ MESSAGES = [
 ]
 
 
-def wait_until(pred, timeout_s: float = 3.0) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if pred():
-            return True
-        time.sleep(0.01)
-    return pred()
 
 
 # ---------------------------------------------------------------------------------------------------------------
