@@ -22,7 +22,7 @@ import zenoh
 
 from drivers.errors import DeviceTimeoutError, DriverStateError, FrameError
 from drivers.interfaces import Clock, MonotonicClock, Pose2D
-from drivers.zenoh_session import ZenohSessionConfig, open_session
+from drivers.zenoh_session import ZenohSessionConfig, open_session, release
 from fieldste.config import rng_field
 
 CDR_LE = b"\x00\x01\x00\x00"
@@ -399,14 +399,8 @@ class ZenohPoseSource:
 
     def _teardown(self) -> None:
         subs, self._subs = self._subs, []
-        for sub in subs:
-            try:
-                sub.undeclare()
-            except Exception:  # the session may already be gone
-                pass
         sess, self._session = self._session, None
-        if sess is not None and sess is not self._given_session:
-            sess.close()
+        release(subs, sess, close_session=sess is not self._given_session)
 
     def close(self) -> None:
         """Undeclare the subscribers and close the session (if owned). Idempotent."""

@@ -11,7 +11,7 @@ import json
 import re
 import socket
 from dataclasses import dataclass, field
-from typing import Tuple
+from typing import Any, Iterable, Optional, Tuple
 
 import zenoh
 
@@ -76,6 +76,20 @@ def open_session(cfg: ZenohSessionConfig) -> zenoh.Session:
         return zenoh.open(cfg.to_zenoh())
     except zenoh.ZError as exc:
         raise ConnectionLostError(f"cannot open zenoh session: {exc}", port=cfg.describe()) from None
+
+
+def release(entities: Iterable[Any], session: Optional[zenoh.Session], close_session: bool) -> None:
+    """Undeclare subscribers, publishers and tokens (ignoring the errors of an already closed session), then close
+    ``session`` if ``close_session`` (the caller opened it). ``None`` entries are skipped."""
+    for ent in entities:
+        if ent is None:
+            continue
+        try:
+            ent.undeclare()
+        except Exception:  # the session may already be closed
+            pass
+    if session is not None and close_session:
+        session.close()
 
 
 def tcp_endpoint(port: int, host: str = "127.0.0.1") -> str:

@@ -27,7 +27,7 @@ import zenoh
 
 from drivers.errors import DriverError
 from drivers.interfaces import Clock, MonotonicClock
-from drivers.zenoh_session import ZenohSessionConfig, open_session
+from drivers.zenoh_session import ZenohSessionConfig, open_session, release
 from mission.plot import write_png
 from mission.telemetry import (
     ALIVE,
@@ -213,14 +213,8 @@ class Monitor:
     def close(self) -> None:
         """Undeclare the subscribers; close the session if this object opened it. Idempotent."""
         subs, self._subs = self._subs, []
-        for sub in subs:
-            try:
-                sub.undeclare()
-            except Exception:  # the session may already be closed
-                pass
         sess, self._session = self._session, None
-        if sess is not None and self._owns:
-            sess.close()
+        release(subs, sess, close_session=self._owns)
 
     def __enter__(self) -> Monitor:
         return self

@@ -55,7 +55,7 @@ import zenoh
 
 from drivers.errors import ConnectionLostError, DriverStateError
 from drivers.interfaces import Clock, MonotonicClock
-from drivers.zenoh_session import ZenohSessionConfig, open_session
+from drivers.zenoh_session import ZenohSessionConfig, open_session, release
 
 SCHEMA_VERSION = 1
 PREFIX = "fieldste"
@@ -626,16 +626,8 @@ class Telemetry:
     def _teardown(self) -> None:
         ents = [self._cmd_sub, self._token] + list(self._pubs.values())
         self._cmd_sub, self._token, self._pubs = None, None, {}
-        for ent in ents:
-            if ent is None:
-                continue
-            try:
-                ent.undeclare()
-            except Exception:  # the session may already be closed
-                pass
         sess, self._session = self._session, None
-        if sess is not None and self._owns:
-            sess.close()
+        release(ents, sess, close_session=self._owns)
 
     def close(self) -> None:
         """Undeclare the command subscriber, the liveliness token and the publishers; close the session only if
