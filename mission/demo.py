@@ -30,10 +30,11 @@ SUMMARY_KEYS = ("success", "estimate_xyq", "error_m", "steps", "travel_m", "deci
 HIL_MAX_STEPS = 15
 HIL_OVERRIDES: Dict[str, Any] = {
     "max_steps": HIL_MAX_STEPS,
-    "sampling": {"settle_s": 4.0, "recovery_s": 0.5, "read_timeout_s": 5.0},
+    "sampling": {"settle_s": 8.0, "recovery_s": 0.5, "read_timeout_s": 5.0},
     "drivers": {"kind": "hil", "hil": {"scd30_tau63_s": 0.5, "scd30_interval_s": 2, "limo_rate_hz": 50.0,
                                        "pose_rate_hz": 20.0}},
-    "motion": {"max_linear_mps": 0.6, "max_angular_radps": 2.0, "timeout_s": 20.0},
+    "motion": {"max_linear_mps": 0.8, "max_angular_radps": 2.5, "heading_gain_per_s": 5.0,
+               "distance_gain_per_s": 5.0, "control_hz": 20.0, "timeout_s": 20.0},
 }
 
 

@@ -68,12 +68,14 @@ def _is_record(data: bytes) -> bool:
 
 
 class MissionLog:
-    """Writer. ``open()`` appends to ``path`` (creating it). A torn last line left by a crash is cut off first
+    """Writer. ``open()`` creates ``path`` (an existing non-empty log is refused unless ``append``, which
+    continues it: ``--resume``). A torn last line left by a crash is cut off first
     (a partial record was never committed); a complete record that only lost its newline gets it back."""
 
-    def __init__(self, path: str | Path, fsync: bool = False):
+    def __init__(self, path: str | Path, fsync: bool = False, append: bool = False):
         self.path = Path(path)
         self.fsync = bool(fsync)
+        self.append = bool(append)
         self._f = None
         self.records_written = 0
         self.torn_bytes_dropped = 0
@@ -82,6 +84,9 @@ class MissionLog:
         if self._f is not None:
             return self
         self.path.parent.mkdir(parents=True, exist_ok=True)
+        if not self.append and self.path.exists() and self.path.stat().st_size > 0:
+            raise LogError(f"mission log {self.path} already exists; resume it (--resume) or choose another "
+                                  f"run folder")
         if self.path.exists():
             data = self.path.read_bytes()
             if data and not data.endswith(b"\n"):

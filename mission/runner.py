@@ -129,11 +129,13 @@ def known_plume(cfg: MissionConfig, scenario: Optional[Scenario]) -> Dict[str, f
     return dataclasses.asdict(cfg.plume)
 
 
-def build_rig(cfg: MissionConfig, env: EnvConfig, start_pose: Optional[Tuple[float, float, float]] = None) -> Rig:
-    """The drivers for ``cfg.drivers.kind`` (nothing is opened; hil emulators are started)."""
+def build_rig(cfg: MissionConfig, env: EnvConfig, start_pose: Optional[Tuple[float, float, float]] = None,
+              start_s: float = 0.0) -> Rig:
+    """The drivers for ``cfg.drivers.kind`` (nothing is opened; hil emulators are started). ``start_pose`` and
+    ``start_s`` place the simulated robot and clock where a resumed mission left off."""
     kind = cfg.drivers.kind
     if kind == "sim":
-        return _sim_rig(cfg, env, start_pose)
+        return _sim_rig(cfg, env, start_pose, start_s)
     if kind == "hil":
         return _hil_rig(cfg, env, start_pose)
     return _real_rig(cfg)
@@ -149,12 +151,12 @@ def _world(cfg: MissionConfig, env: EnvConfig, start_pose):
     return scenario, world
 
 
-def _sim_rig(cfg: MissionConfig, env: EnvConfig, start_pose) -> Rig:
+def _sim_rig(cfg: MissionConfig, env: EnvConfig, start_pose, start_s: float = 0.0) -> Rig:
     from sim.clock import SimClock
     from sim.sim_drivers import SimBase, SimGasSensor, SimPoseSource
     scenario, world = _world(cfg, env, start_pose)
     s = cfg.drivers.sim
-    clock = SimClock(start_s=0.0, max_dt_s=0.05)
+    clock = SimClock(start_s=start_s, max_dt_s=0.05)
     base = SimBase(world, clock, max_linear_mps=s.max_linear_mps, max_angular_radps=s.max_angular_radps)
     gas = SimGasSensor(world, clock, env.sensor.sigma_env, env.sensor.beta,
                        rng=np.random.default_rng([cfg.seed, 2, 0 if start_pose is None else 1]),
@@ -352,6 +354,7 @@ class MissionRunner:
         self._cmd_lock = threading.Lock()
         self._abort = False
         self._pause = False
+        self.t_start = self.clock.now()
         if cfg.sampling.background == "fixed":
             self.background_ppm = cfg.sampling.background_ppm
 
@@ -650,7 +653,7 @@ class MissionRunner:
             self.progress("decision", {"step": step_no, "max_steps": self.env.max_steps, "x_m": pos[0],
                                        "y_m": pos[1], "z_mg_m3": self.last_z, "estimate_xyq": est.mean_xyq,
                                        "std_xy_m": est.std_xy_m, "heading_rad": safe, "corrected": corrected,
-                                       "decision_ms": decision_ms, "t_s": now})
+                                       "decision_ms": decision_ms, "t_s": now - self.t_start})
         self._ensure_armed()
         try:
             res = move_step(self.rig.base, self.rig.pose, safe, self.env.step_m, self.clock, self.cfg.motion)
@@ -702,7 +705,7 @@ class MissionRunner:
                   area_m=(0.0, w, 0.0, h))
         if self.progress is not None:
             self.progress("phase", {"phase": new.phase.value, "event": event, "steps": new.steps,
-                                    "detail": new.detail, "t_s": now})
+                                    "detail": new.detail, "t_s": now - self.t_start})
 
     def _finish(self) -> None:
         st = self.state
@@ -886,7 +889,8 @@ def run_mission(cfg: MissionConfig, out_dir: Optional[str] = None, resume_log: O
         cfg = science_from_header(cfg, contents.header)
         env = from_dict(EnvConfig, contents.header["env"])
         rp = MissionRunner.resume_point(contents)
-        rig = build_rig(cfg, env, start_pose=rp.last_pose if cfg.drivers.kind != "real" else None)
+        rig = build_rig(cfg, env, start_pose=rp.last_pose if cfg.drivers.kind != "real" else None,
+                        start_s=float(contents.records[-1]["t_s"]))
         log_path = Path(resume_log)
     else:
         env = cfg.env_config()
@@ -897,7 +901,7 @@ def run_mission(cfg: MissionConfig, out_dir: Optional[str] = None, resume_log: O
     tel = None
     try:
         tel = open_telemetry(cfg, rig.clock)
-        with MissionLog(log_path, fsync=cfg.log.fsync) as log:
+        with MissionLog(log_path, fsync=cfg.log.fsync, append=resume_log is not None) as log:
             runner = MissionRunner(cfg, rig, log, env=env, telemetry=tel, progress=progress, resume=rp,
                                    crash_after_steps=crash_after_steps)
             result = runner.run()

@@ -1,0 +1,69 @@
+# The real robot in the lab set-up of Section V: AgileX Limo (serial, /dev/limo from 99-fieldste.rules), SCD30 on
+# its USB-serial adapter (/dev/scd30), FAST-LIO2 odometry from zenoh-bridge-ros2dds on the Jetson itself.
+# Run:   fieldste mission --check --config /etc/fieldste/lab-limo.yaml   (probes every driver; no motion)
+#        fieldste mission --config /etc/fieldste/lab-limo.yaml
+#        fieldste mission --config /etc/fieldste/lab-limo.yaml --resume runs/limo1-.../mission.jsonl
+env: lab                         # 8 m x 8 m, 0.5 m steps, 150 steps at most
+robot_id: limo1
+seed: 0
+sampling:
+  settle_s: 240.0                # the tank is opened when the mission starts; the background is read meanwhile
+  recovery_s: 5.0                # SCD30 recovery after arriving
+  samples_to_average: 1
+  read_timeout_s: 10.0
+  background: settle             # start the robot away from (upwind of) the tank, or use background: fixed
+conversion:
+  mode: ideal_gas                # (ppm - background) x 1.7989 mg/m^3 per ppm at 25 C, 1013.25 hPa
+  temperature_c: 22.0            # the gym's temperature and pressure on the day
+  pressure_hpa: 1013.25
+  use_sensor_temperature: false
+policy: infotaxis                # or {onnx: /opt/fieldste/models/cig_sac.onnx} once a model is shipped
+plume:                           # what the estimator assumes: measure the draught (V, chi) before each run
+  tau_s: 100.0
+  D_m2_s: 0.2
+  V_m_s: 0.2
+  chi_deg: 90.0
+drivers:
+  kind: real
+  limo:
+    url: /dev/limo
+    baudrate: 460800
+    open_timeout_s: 2.0
+  scd30:
+    url: /dev/scd30
+    interval_s: 2
+    pressure_mbar: 1013
+    open_timeout_s: 5.0
+  pose:
+    session:
+      mode: peer
+      connect: [tcp/127.0.0.1:7447]  # zenoh-bridge-ros2dds on the Jetson
+    key: Odometry
+    transform:                   # where the LiDAR started, in the search-area frame
+      origin_x_m: 0.5
+      origin_y_m: 0.5
+      rotation_rad: 0.0
+    open_timeout_s: 10.0
+    stale_after_s: 0.5
+motion:
+  max_linear_mps: 0.3
+  max_angular_radps: 1.0
+  timeout_s: 30.0
+failsafe:
+  pose_max_age_s: 1.0
+  pose_lost_s: 10.0
+  pose_jump_m: 0.3
+  max_speed_mps: 0.6
+  sensor_errors_hold: 3
+  sensor_errors_stop: 10
+  geofence_margin_m: 0.3         # keep 0.3 m off the gym's walls
+  hold_timeout_s: 120.0
+telemetry:
+  enabled: true
+  session:
+    mode: peer
+    listen: [tcp/0.0.0.0:7448]   # monitors connect here (see zenoh-monitor-acl.json5)
+  remote_commands: false         # abort / pause / resume from a monitor: enable deliberately
+log:
+  dir: runs
+  fsync: true

@@ -1,0 +1,182 @@
+"""The failsafe arbiter tick by tick on simulated time: each condition, hysteresis, priority, e-stop final."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import pytest
+
+from mission.failsafe import FailsafeArbiter, FailsafeInputs, Severity, Thresholds, safe_heading
+
+TH = Thresholds(area_m=(8.0, 8.0), max_steps=10, pose_max_age_s=1.0, pose_lost_s=10.0, pose_jump_m=0.5,
+                max_speed_mps=1.0, sensor_errors_warn=1, sensor_errors_hold=3, sensor_errors_stop=6,
+                base_timeout_s=1.0, outside_tolerance_m=0.5, clear_s=1.0, hold_timeout_s=30.0)
+OK = FailsafeInputs(pose_age_s=0.1, pose_xy_m=(4.0, 4.0))
+TICK = 0.1
+
+
+def ticks(arb: FailsafeArbiter, t0: float, t1: float, inp: FailsafeInputs):
+    """Update every TICK in [t0, t1); returns the list of (t, verdict)."""
+    out = []
+    n = int(round((t1 - t0) / TICK))
+    for k in range(n):
+        t = t0 + k * TICK
+        out.append((round(t, 3), arb.update(t, inp)))
+    return out
+
+
+def test_all_clear_is_none():
+    arb = FailsafeArbiter(TH)
+    assert all(v.severity == Severity.NONE and not v.reasons for _, v in ticks(arb, 0.0, 5.0, OK))
+
+
+def test_severity_order():
+    assert Severity.NONE < Severity.WARN < Severity.HOLD < Severity.STOP < Severity.ESTOP
+
+
+def test_stale_pose_holds_then_clears_after_clear_s():
+    # clear_s is counted from the first observation without the condition
+    arb = FailsafeArbiter(TH)
+    assert arb.update(0.0, replace(OK, pose_age_s=0.9)).severity == Severity.NONE
+    v = arb.update(0.1, replace(OK, pose_age_s=1.2))
+    assert (v.severity, v.reasons) == (Severity.HOLD, ("pose_stale",))
+    assert [e.name for e in v.events] == ["pose_stale"] and v.events[0].previous == Severity.NONE
+    seen = ticks(arb, 0.2, 3.0, OK)          # fresh again from 0.2 s: still held for clear_s = 1 s
+    held = [t for t, v in seen if v.severity == Severity.HOLD]
+    assert held[-1] == pytest.approx(1.1) and seen[-1][1].severity == Severity.NONE
+    clear_event = [e for _, v in seen for e in v.events]
+    assert [(e.name, e.severity, e.t_s) for e in clear_event] == [("pose_stale", Severity.NONE, pytest.approx(1.2))]
+
+
+def test_a_flicker_restarts_the_clear_timer():
+    arb = FailsafeArbiter(TH)
+    arb.update(0.0, replace(OK, pose_age_s=2.0))
+    arb.update(0.5, OK)
+    arb.update(1.0, replace(OK, pose_age_s=2.0))     # bad again before 1 s of good: the timer restarts
+    assert arb.update(1.2, OK).severity == Severity.HOLD     # clear is counted from here
+    assert arb.update(2.1, OK).severity == Severity.HOLD
+    assert arb.update(2.2, OK).severity == Severity.NONE
+
+
+def test_pose_lost_stops():
+    arb = FailsafeArbiter(TH)
+    assert arb.update(0.0, replace(OK, pose_age_s=math.inf)).severity == Severity.STOP
+    assert FailsafeArbiter(TH).update(0.0, replace(OK, pose_age_s=10.5)).reasons == ("pose_stale",)
+
+
+def test_pose_jump_holds_unless_speed_explains_it():
+    arb = FailsafeArbiter(TH)
+    arb.update(0.0, replace(OK, pose_xy_m=(1.0, 1.0)))
+    assert arb.update(2.0, replace(OK, pose_xy_m=(3.0, 1.0))).severity == Severity.NONE    # 2 m in 2 s at 1 m/s
+    v = arb.update(2.1, replace(OK, pose_xy_m=(4.0, 1.0)))                                 # 1 m in 0.1 s
+    assert (v.severity, v.reasons) == (Severity.HOLD, ("pose_jump",))
+    assert "jumped 1.00 m" in v.events[0].detail
+    assert arb.update(2.2, replace(OK, pose_xy_m=(4.0, 1.0))).severity == Severity.HOLD
+    assert arb.update(3.1, replace(OK, pose_xy_m=(4.0, 1.0))).severity == Severity.HOLD
+    assert arb.update(3.2, replace(OK, pose_xy_m=(4.0, 1.0))).severity == Severity.NONE
+
+
+def test_pose_far_outside_the_area_stops():
+    arb = FailsafeArbiter(TH)
+    assert arb.update(0.0, replace(OK, pose_xy_m=(8.3, 4.0))).severity == Severity.NONE
+    v = FailsafeArbiter(TH).update(0.0, replace(OK, pose_xy_m=(8.6, 4.0)))
+    assert (v.severity, v.reasons) == (Severity.STOP, ("outside_area",))
+
+
+def test_consecutive_sensor_errors_warn_then_hold_then_stop():
+    arb = FailsafeArbiter(TH)
+    levels = [arb.update(float(n), replace(OK, sensor_errors=n)).severity for n in range(0, 7)]
+    assert levels == [Severity.NONE, Severity.WARN, Severity.WARN, Severity.HOLD, Severity.HOLD, Severity.HOLD,
+                      Severity.STOP]
+
+
+def test_sensor_errors_hold_clears_when_a_reading_succeeds():
+    arb = FailsafeArbiter(TH)
+    arb.update(0.0, replace(OK, sensor_errors=3))
+    assert arb.update(0.5, OK).severity == Severity.HOLD      # the first good reading
+    assert arb.update(1.4, OK).severity == Severity.HOLD
+    assert arb.update(1.5, OK).severity == Severity.NONE
+
+
+@pytest.mark.parametrize("faults, level", [
+    (("battery_warning",), Severity.WARN), (("rc_lost",), Severity.WARN), (("comm",), Severity.HOLD),
+    (("low_battery",), Severity.STOP), (("motor_2",), Severity.STOP), (("motor_driver",), Severity.STOP),
+    (("bit_13",), Severity.WARN), (("battery_warning", "motor_1"), Severity.STOP),
+    (("vehicle_exception",), Severity.STOP)])
+def test_base_error_bits_map_to_their_severity(faults, level):
+    v = FailsafeArbiter(TH).update(0.0, replace(OK, base_faults=faults))
+    assert v.severity == level and v.reasons == ("base_fault",)
+    assert ", ".join(faults) in v.events[0].detail
+
+
+def test_base_estop_is_final():
+    arb = FailsafeArbiter(TH)
+    v = arb.update(0.0, replace(OK, base_estop=True))
+    assert (v.severity, v.reasons) == (Severity.ESTOP, ("estop",))
+    for _, v in ticks(arb, 0.1, 100.0, OK):
+        assert v.severity == Severity.ESTOP and "estop" in v.reasons
+
+
+def test_base_timeout_holds():
+    arb = FailsafeArbiter(TH)
+    assert arb.update(0.0, replace(OK, base_status_age_s=0.9)).severity == Severity.NONE
+    v = arb.update(0.1, replace(OK, base_status_age_s=math.inf))
+    assert (v.severity, v.reasons) == (Severity.HOLD, ("base_timeout",))
+
+
+def test_session_loss_holds_and_clears():
+    arb = FailsafeArbiter(TH)
+    assert arb.update(0.0, replace(OK, session_alive=False)).reasons == ("session_lost",)
+    assert arb.update(0.5, OK).severity == Severity.HOLD
+    assert arb.update(1.5, OK).severity == Severity.NONE
+
+
+def test_more_moves_than_the_limit_stops():
+    assert FailsafeArbiter(TH).update(0.0, replace(OK, steps=10)).severity == Severity.NONE
+    v = FailsafeArbiter(TH).update(0.0, replace(OK, steps=11))
+    assert (v.severity, v.reasons) == (Severity.STOP, ("step_limit",))
+
+
+def test_no_safe_heading_stops_and_operator_pause_holds():
+    assert FailsafeArbiter(TH).update(0.0, replace(OK, no_safe_heading=True)).reasons == ("no_safe_heading",)
+    v = FailsafeArbiter(TH).update(0.0, replace(OK, operator_pause=True))
+    assert (v.severity, v.reasons) == (Severity.HOLD, ("operator_pause",))
+
+
+def test_highest_severity_wins_and_names_only_its_conditions():
+    v = FailsafeArbiter(TH).update(0.0, replace(OK, pose_age_s=2.0, sensor_errors=1, base_faults=("motor_1",)))
+    assert (v.severity, v.reasons) == (Severity.STOP, ("base_fault",))
+    assert {e.name for e in v.events} == {"pose_stale", "sensor_errors", "base_fault"}
+
+
+def test_a_hold_that_never_clears_becomes_a_stop():
+    arb = FailsafeArbiter(TH)
+    seen = ticks(arb, 0.0, 31.0, replace(OK, pose_age_s=2.0))
+    assert seen[0][1].severity == Severity.HOLD
+    first_stop = next(t for t, v in seen if v.severity == Severity.STOP)
+    assert first_stop == pytest.approx(30.1)
+    assert seen[-1][1].reasons == ("hold_timeout",)
+
+
+def test_safe_heading_keeps_an_inside_heading():
+    assert safe_heading((4.0, 4.0), 1.234, 0.5, (8.0, 8.0)) == 1.234
+
+
+def test_safe_heading_picks_the_nearest_heading_that_stays_inside():
+    h = safe_heading((0.2, 4.0), math.pi, 0.5, (8.0, 8.0))       # west would leave by 0.3 m
+    assert h is not None
+    x = 0.2 + 0.5 * math.cos(h)
+    assert 0.0 <= x <= 0.02
+    assert abs(abs(h) - math.acos(-0.4)) < math.radians(1.01)     # nearest: cos h = -0.4
+    assert math.sin(h) < 0                     # of pi -+ 66.4 deg, counter-clockwise (south-west) comes first
+
+
+def test_safe_heading_in_a_corner_and_with_a_margin():
+    h = safe_heading((0.1, 0.1), math.radians(225), 0.5, (8.0, 8.0), margin_m=0.05)
+    x, y = 0.1 + 0.5 * math.cos(h), 0.1 + 0.5 * math.sin(h)
+    assert x >= 0.05 - 1e-9 and y >= 0.05 - 1e-9
+
+
+def test_no_safe_heading_when_the_step_does_not_fit():
+    assert safe_heading((0.5, 0.5), 0.0, 2.0, (1.0, 1.0)) is None

@@ -1,0 +1,322 @@
+"""End to end on the simulated drivers and the simulated clock: a whole lab mission in about a second, the
+SETTLE and recovery waits in the log, faults injected mid-mission, replay and resume."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any, Callable, Dict, Optional
+
+import pytest
+
+from mission.config import MissionConfig, default_mission_config
+from mission.demo import override
+from mission.log import LOG_NAME, MissionLog, read_log
+from mission.replay import replay
+from mission.runner import MissionRunner, SimulatedCrash, build_rig, run_mission
+
+
+def cfg_for(seed: int = 0, **changes: Any) -> MissionConfig:
+    return override(default_mission_config(), {"seed": seed, **changes})
+
+
+def run_sim(tmp_path: Path, cfg: MissionConfig, policy=None, at_step: Optional[Dict[int, Callable]] = None,
+            setup: Optional[Callable] = None):
+    """Run one simulated mission; ``at_step[k](rig, runner)`` is called when the k-th heading is decided."""
+    env = cfg.env_config()
+    rig = build_rig(cfg, env)
+    if setup is not None:
+        setup(rig)
+    box: Dict[str, Any] = {}
+
+    def progress(kind: str, d: Dict[str, Any]) -> None:
+        if kind == "decision" and at_step and d["step"] in at_step:
+            at_step[d["step"]](rig, box["runner"])
+
+    path = tmp_path / LOG_NAME
+    with MissionLog(path) as log:
+        runner = MissionRunner(cfg, rig, log, env=env, policy=policy, progress=progress)
+        box["runner"] = runner
+        result = runner.run()
+    return result, runner, read_log(path)
+
+
+def clear_at(rig, t_s: float, fn: Callable[[], None]) -> None:
+    """Call ``fn`` once when the simulated clock passes ``t_s``."""
+    done = []
+
+    def listener(t0: float, t1: float) -> None:
+        if not done and t1 >= t_s:
+            done.append(t1)
+            fn()
+    rig.clock.add_listener(listener)
+
+
+def phases(log):
+    return [(r["phase"], r["event"]) for r in log.of("phase")]
+
+
+def failsafe_events(log):
+    return [(r["name"], r["severity"]) for r in log.of("failsafe")]
+
+
+# ------------------------------------------------------------------------------------------------ nominal
+
+
+@pytest.fixture(scope="module")
+def nominal(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("nominal")
+    return run_sim(tmp, cfg_for(0))
+
+
+def test_simulated_lab_mission_finds_the_source_within_one_metre(nominal):
+    result, runner, log = nominal
+    assert result.reason == "converged" and result.success
+    assert result.error_m < 1.0
+    assert result.std_xy_m < 0.1
+    assert result.steps == len(log.of("move")) and result.n_measurements == result.steps + 1
+    assert 0.4 * result.steps < result.travel_m <= 0.5 * result.steps + 1e-6
+    assert log.last("result")["error_m"] == result.error_m
+
+
+def test_settle_is_observed_and_the_background_is_read_during_it(nominal):
+    _, runner, log = nominal
+    first = log.of("measurement")[0]
+    assert first["t_s"] >= 240.0 + 5.0
+    settle_samples = [s for s in log.of("sample") if s["phase"] == "SETTLE"]
+    assert len(settle_samples) >= 119 and all(s["t_s"] <= 240.0 + 2.0 for s in settle_samples)
+    bg = log.last("background")
+    assert bg["n"] == len(settle_samples)
+    assert bg["background_ppm"] == pytest.approx(sum(s["co2_ppm"] for s in settle_samples) / len(settle_samples))
+    assert abs(bg["background_ppm"] - 420.0) < 5.0
+    assert phases(log)[:2] == [("SETTLE", "start"), ("SENSE", "settled")]
+
+
+def test_every_reading_is_taken_recovery_s_after_arriving(nominal):
+    _, _, log = nominal
+    moves = log.of("move")
+    meas = log.of("measurement")[1:]
+    assert len(moves) == len(meas)
+    for mv, m in zip(moves, meas):
+        assert min(m["sample_stamp_s"]) - mv["t_s"] >= 5.0 - 1e-9
+
+
+def test_readings_are_converted_from_ppm_above_background(nominal):
+    _, runner, log = nominal
+    f = 1.79893  # co2_mg_m3_per_ppm(25 C, 1013.25 hPa)
+    for m in log.of("measurement"):
+        assert m["factor_mg_m3_per_ppm"] == pytest.approx(f, abs=1e-4)
+        excess = m["mean_ppm"] - m["background_ppm"]
+        assert m["z_mg_m3"] == pytest.approx(max(0.0, excess * m["factor_mg_m3_per_ppm"]))
+        assert m["mean_ppm"] == pytest.approx(sum(m["raw_ppm"]) / len(m["raw_ppm"]))
+    assert any(m["z_mg_m3"] == 0.0 for m in log.of("measurement"))      # floored (lab clips at zero)
+
+
+def test_the_log_holds_header_decisions_and_every_sample(nominal):
+    _, runner, log = nominal
+    h = log.header
+    assert h["policy"]["name"] == "infotaxis" and h["driver_kind"] == "sim" and h["filter_seed"] == [0, 1]
+    assert set(h["drivers"]) == {"base", "gas", "pose", "clock"} and h["truth"] is not None
+    assert len(log.of("sample")) == runner.samples_read
+    assert all(d["decision_ms"] > 0 and d["heading_rad"] is not None for d in log.of("decision"))
+    assert log.last("result")["decision_ms_median"] > 0
+
+
+def test_replay_of_a_finished_log_reproduces_the_estimate(nominal):
+    _, runner, log = nominal
+    rep = replay(str(log.path))
+    assert rep.match and rep.max_abs_diff == 0.0 and rep.n_measurements == runner.pf.n_measurements
+    assert rep.finished
+
+
+def test_replay_reports_a_mismatch_when_a_reading_was_altered(nominal, tmp_path):
+    _, _, log = nominal
+    lines = log.path.read_text().splitlines()
+    i = next(k for k, line in enumerate(lines) if '"type":"measurement"' in line and '"n":5,' in line)
+    rec = json.loads(lines[i])
+    rec["z_mg_m3"] += 50.0
+    lines[i] = json.dumps(rec)
+    bad = tmp_path / "altered.jsonl"
+    bad.write_text("\n".join(lines) + "\n")
+    assert not replay(str(bad)).match
+
+
+# ------------------------------------------------------------------------------------------------ faults
+
+
+def test_sensor_errors_hold_the_mission_which_recovers_when_readings_return(tmp_path):
+    def inject(rig, runner):
+        rig.gas.faults.nan = True
+        clear_at(rig, rig.clock.now() + 12.0, lambda: setattr(rig.gas.faults, "nan", False))
+
+    result, runner, log = run_sim(tmp_path, cfg_for(11, max_steps=60), at_step={3: inject})
+    ev = failsafe_events(log)
+    assert ("sensor_errors", "WARN") in ev and ("sensor_errors", "HOLD") in ev
+    assert ev.index(("sensor_errors", "NONE")) > ev.index(("sensor_errors", "HOLD"))
+    assert ("HOLD", "hold") in phases(log) and ("SENSE", "hold_cleared") in phases(log)
+    assert result.reason == "converged"
+    errors = log.of("sensor_error")
+    assert 3 <= len(errors) < 10
+    assert len(log.of("sample")) == runner.samples_read            # every reading is in the log
+    assert len(log.of("measurement")) == runner.pf.n_measurements == result.steps + 1
+    assert replay(str(log.path)).match
+
+
+def test_sensor_errors_that_persist_stop_the_mission_safely(tmp_path):
+    def inject(rig, runner):
+        rig.gas.faults.error = True
+
+    result, runner, log = run_sim(tmp_path, cfg_for(11, max_steps=60), at_step={2: inject})
+    assert (result.reason, result.detail) == ("failsafe", "sensor_errors")
+    assert len(log.of("sensor_error")) == 10
+    assert result.steps == 2 and len(log.of("measurement")) == 2          # the 3rd reading never came
+    assert log.last("result") is not None
+    assert not runner.rig.base._armed                                # stopped and disarmed
+
+
+def test_a_stale_pose_holds_the_mission_until_it_is_fresh_again(tmp_path):
+    def inject(rig, runner):
+        def stale():
+            rig.pose.faults.stale = True
+        clear_at(rig, rig.clock.now() + 8.0, stale)
+        clear_at(rig, rig.clock.now() + 14.0, lambda: setattr(rig.pose.faults, "stale", False))   # 6 s < lost
+
+    result, runner, log = run_sim(tmp_path, cfg_for(11, max_steps=60), at_step={4: inject})
+    ev = failsafe_events(log)
+    assert ("pose_stale", "HOLD") in ev and ("pose_stale", "NONE") in ev
+    holds = [r for r in log.of("phase") if r["phase"] == "HOLD"]
+    assert holds and holds[0]["detail"] == "pose_stale"
+    resumed = [r for r in log.of("phase") if r["event"] == "hold_cleared"]
+    assert resumed and resumed[0]["t_s"] - holds[0]["t_s"] >= 4.0
+    assert result.reason == "converged"
+
+
+def test_a_base_estop_ends_the_mission_for_good(tmp_path):
+    def inject(rig, runner):
+        rig.base.estop(True)
+        clear_at(rig, rig.clock.now() + 5.0, lambda: rig.base.estop(False))   # released: stays over
+
+    result, runner, log = run_sim(tmp_path, cfg_for(11, max_steps=60), at_step={3: inject})
+    assert (result.reason, result.detail) == ("estop", "estop")
+    assert ("estop", "ESTOP") in failsafe_events(log)
+    assert log.of("move")[-1]["reason"] == "estop"
+    assert phases(log)[-1] == ("TERMINATE", "estop")
+    assert len(log.of("measurement")) == 3                              # nothing measured after the e-stop
+
+
+def test_a_motor_fault_stops_and_a_battery_warning_only_warns(tmp_path):
+    def warn(rig, runner):
+        rig.base.set_fault("battery_warning")
+
+    def motor(rig, runner):
+        rig.base.set_fault("battery_warning", "motor_3")
+
+    result, _, log = run_sim(tmp_path, cfg_for(11, max_steps=60), at_step={2: warn, 5: motor})
+    ev = failsafe_events(log)
+    assert ev[0] == ("base_fault", "WARN") and ("base_fault", "STOP") in ev
+    assert (result.reason, result.detail) == ("failsafe", "base_fault")
+    assert result.steps == 5
+
+
+def test_operator_pause_holds_resume_continues_abort_ends(tmp_path):
+    def pause(rig, runner):
+        runner.command("pause")
+        clear_at(rig, rig.clock.now() + 30.0, lambda: runner.command("resume"))
+
+    def abort(rig, runner):
+        runner.command("abort")
+
+    result, _, log = run_sim(tmp_path, cfg_for(11, max_steps=60), at_step={2: pause, 4: abort})
+    assert ("operator_pause", "HOLD") in failsafe_events(log)
+    assert [c["command"] for c in log.of("command")] == ["pause", "resume", "abort"]
+    assert result.reason == "abort" and result.steps == 4 and result.success is False
+
+
+def test_a_lost_zenoh_session_holds(tmp_path):
+    alive = [True]
+
+    def drop(rig, runner):
+        alive[0] = False
+        clear_at(rig, rig.clock.now() + 15.0, lambda: alive.__setitem__(0, True))
+
+    def setup(rig):
+        rig.session_alive = lambda: alive[0]
+
+    result, _, log = run_sim(tmp_path, cfg_for(11, max_steps=60), at_step={2: drop}, setup=setup)
+    assert ("session_lost", "HOLD") in failsafe_events(log) and ("session_lost", "NONE") in failsafe_events(log)
+    assert result.reason == "converged"
+
+
+class AlwaysWest:
+    """A policy that always heads west (it would drive out of the area from the west edge)."""
+
+    name = "west"
+
+    def reset(self) -> None:
+        pass
+
+    def act(self, pf, position_xy) -> float:
+        return math.pi
+
+
+def test_the_mission_never_drives_out_and_logs_each_heading_it_corrected(tmp_path):
+    result, _, log = run_sim(tmp_path, cfg_for(0, max_steps=6), policy=AlwaysWest())
+    assert result.reason == "step_limit" and result.steps == 6
+    corrected = [d for d in log.of("decision") if d["corrected"]]
+    assert corrected, "the start (0.33, 0.13) is 0.33 m from the west edge: the first heading must be corrected"
+    notes = [r for r in log.of("failsafe") if r["name"] == "heading_out_of_area"]
+    assert len(notes) == len(corrected) and all(r["severity"] == "WARN" for r in notes)
+    for d in corrected:
+        assert d["policy_heading_rad"] == pytest.approx(math.pi)
+    for m in log.of("measurement") + log.of("pose"):
+        assert -0.05 <= m["x_m"] <= 8.05 and -0.05 <= m["y_m"] <= 8.05
+
+
+# ------------------------------------------------------------------------------------------------ resume
+
+
+def test_resume_of_an_interrupted_mission_completes_it(tmp_path):
+    cfg = cfg_for(0, log={"dir": str(tmp_path)})
+    out = tmp_path / "run"
+    with pytest.raises(SimulatedCrash):
+        run_mission(cfg, out_dir=str(out), crash_after_steps=12)
+    path = out / LOG_NAME
+    before = read_log(path)
+    assert not before.finished and len(before.of("move")) == 12 and len(before.of("measurement")) == 12
+    result = run_mission(cfg, resume_log=str(path))
+    after = read_log(path)
+    assert after.finished and len(after.of("header")) == 1
+    rs = after.last("resume")
+    assert rs["measurements_replayed"] == 12 and rs["steps"] == 12 and rs["phase"] == "SENSE"
+    assert result.reason == "converged" and result.error_m < 1.0
+    assert result.steps == len(after.of("move")) and result.n_measurements == len(after.of("measurement"))
+    # the first reading after the resume is taken where the robot stopped
+    k = after.records.index(rs)
+    first_after = [r for r in after.records[k:] if r["type"] == "measurement"][0]
+    assert first_after["n"] == 13 and first_after["t_s"] > before.last("move")["t_s"]     # the clock goes on
+    assert math.hypot(first_after["x_m"] - before.last("move")["end_xy_m"][0],
+                      first_after["y_m"] - before.last("move")["end_xy_m"][1]) < 0.05
+    assert replay(str(path)).match
+    assert json.loads((out / "summary.json").read_text())["steps"] == result.steps
+
+
+def test_resume_after_a_torn_last_line(tmp_path):
+    cfg = cfg_for(10, log={"dir": str(tmp_path)})
+    out = tmp_path / "run"
+    with pytest.raises(SimulatedCrash):
+        run_mission(cfg, out_dir=str(out), crash_after_steps=3)
+    path = out / LOG_NAME
+    with open(path, "a") as f:
+        f.write('{"type":"sample","t_s":300.1,"co2')
+    assert read_log(path).truncated
+    result = run_mission(cfg, resume_log=str(path))
+    after = read_log(path)
+    assert not after.truncated and after.last("resume")["torn_bytes_dropped"] > 0
+    assert result.reason in ("converged", "step_limit")
+    assert replay(str(path)).match
+
+
+def test_a_finished_mission_is_not_resumed(nominal):
+    with pytest.raises(ValueError, match="already finished"):
+        run_mission(default_mission_config(), resume_log=str(nominal[2].path))
