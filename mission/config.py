@@ -258,7 +258,8 @@ def _normalise_policy(data: Dict[str, Any]) -> Dict[str, Any]:
         data["policy"] = {"name": pol}
     elif isinstance(pol, dict) and "onnx" in pol:
         rest = {k: v for k, v in pol.items() if k != "onnx"}
-        data["policy"] = {"name": "onnx", "model_path": pol["onnx"], **rest}
+        rest.pop("model_path", None)
+        data["policy"] = {**rest, "name": "onnx", "model_path": pol["onnx"]}
     return data
 
 

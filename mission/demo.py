@@ -20,11 +20,11 @@ import time
 from pathlib import Path
 from typing import Any, Dict, Optional, TextIO, Tuple
 
-from fieldste.config import from_dict, to_dict
+from fieldste.config import to_dict
 from mission.config import MissionConfig, default_mission_config, load_mission_config, mission_config_from_dict
 from mission.log import LOG_NAME, MissionLog, read_log
 from mission.plot import mission_picture, write_png
-from mission.runner import MissionResult, MissionRunner, build_rig
+from mission.runner import MissionResult, MissionRunner, build_rig, make_mission_policy
 
 SUMMARY_KEYS = ("success", "estimate_xyq", "error_m", "steps", "travel_m", "decision_ms_median")
 HIL_MAX_STEPS = 15
@@ -33,8 +33,8 @@ HIL_OVERRIDES: Dict[str, Any] = {
     "sampling": {"settle_s": 8.0, "recovery_s": 0.5, "read_timeout_s": 5.0},
     "drivers": {"kind": "hil", "hil": {"scd30_tau63_s": 0.5, "scd30_interval_s": 2, "limo_rate_hz": 50.0,
                                        "pose_rate_hz": 20.0}},
-    "motion": {"max_linear_mps": 0.8, "max_angular_radps": 2.5, "heading_gain_per_s": 5.0,
-               "distance_gain_per_s": 5.0, "control_hz": 20.0, "timeout_s": 20.0},
+    "motion": {"max_linear_mps": 0.5, "max_angular_radps": 2.5, "heading_gain_per_s": 4.0,
+               "distance_gain_per_s": 3.0, "control_hz": 20.0, "timeout_s": 20.0},
 }
 
 
@@ -63,7 +63,7 @@ def hil_config(cfg: MissionConfig, max_steps: Optional[int] = None) -> MissionCo
 class ProgressPrinter:
     """One line per step (and per notable phase change) to ``stream``."""
 
-    def __init__(self, stream: TextIO = sys.stdout):
+    def __init__(self, stream: Optional[TextIO] = None):
         self.stream = stream
 
     def __call__(self, kind: str, d: Dict[str, Any]) -> None:
@@ -80,8 +80,9 @@ class ProgressPrinter:
             self._p(f"t {d['t_s']:7.1f} s  phase {d['phase']} [{d['event']}]{extra}")
 
     def _p(self, text: str) -> None:
-        self.stream.write(text + "\n")
-        self.stream.flush()
+        stream = self.stream if self.stream is not None else sys.stdout
+        stream.write(text + "\n")
+        stream.flush()
 
 
 def write_outputs(out_dir: Path, result: MissionResult, runner: MissionRunner) -> Tuple[Path, Path]:
@@ -106,7 +107,7 @@ def default_out_dir(cfg: MissionConfig, hil: bool) -> Path:
 
 
 def run_demo(hil: bool = False, seed: Optional[int] = None, out: Optional[str] = None,
-             config: Optional[str] = None, max_steps: Optional[int] = None, stream: TextIO = sys.stdout,
+             config: Optional[str] = None, max_steps: Optional[int] = None, stream: Optional[TextIO] = None,
              cfg: Optional[MissionConfig] = None) -> Tuple[MissionResult, Path]:
     """Run the demo mission; returns the result and the run folder."""
     if cfg is None:
@@ -119,7 +120,6 @@ def run_demo(hil: bool = False, seed: Optional[int] = None, out: Optional[str] =
         cfg = dataclasses.replace(cfg, max_steps=int(max_steps))
     env = cfg.env_config()
     out_dir = Path(out) if out else default_out_dir(cfg, hil)
-    out_dir.mkdir(parents=True, exist_ok=True)
     pr = ProgressPrinter(stream)
     kind = cfg.drivers.kind
     if hil:
@@ -131,6 +131,7 @@ def run_demo(hil: bool = False, seed: Optional[int] = None, out: Optional[str] =
         pr._p(f"fieldste demo: {env.name} set-up ({env.area_m[0]:g} m x {env.area_m[1]:g} m, {env.step_m:g} m "
               f"steps), {kind} drivers, simulated clock, policy {cfg.policy.name}, seed {cfg.seed}; settle "
               f"{cfg.sampling.settle_s:g} s, recovery {cfg.sampling.recovery_s:g} s (simulated time).")
+    policy, info = make_mission_policy(cfg, env)       # a bad ONNX model fails here, before any driver opens
     rig = build_rig(cfg, env)
     if rig.scenario is not None:
         sc = rig.scenario
@@ -138,7 +139,7 @@ def run_demo(hil: bool = False, seed: Optional[int] = None, out: Optional[str] =
               f"({sc.start_xy_m[0]:.2f}, {sc.start_xy_m[1]:.2f}); wind {sc.V_m_s:.2f} m/s from chi "
               f"{sc.chi_deg:.0f} deg")
     with MissionLog(out_dir / LOG_NAME, fsync=cfg.log.fsync) as log:
-        runner = MissionRunner(cfg, rig, log, env=env, progress=pr)
+        runner = MissionRunner(cfg, rig, log, env=env, policy=policy, policy_info=info, progress=pr)
         t0 = time.monotonic()
         result = runner.run()
         wall = time.monotonic() - t0
@@ -169,4 +170,4 @@ def run_cli(args) -> int:
     return 0
 
 
-__all__ = ["run_demo", "hil_config", "override", "SUMMARY_KEYS", "write_outputs", "from_dict"]
+__all__ = ["run_demo", "hil_config", "override", "SUMMARY_KEYS", "write_outputs"]

@@ -262,3 +262,11 @@ def safe_heading(position_xy: Sequence[float], heading_rad: float, step_m: float
         return None
     j = int(np.argmax(ok))
     return float(heading_rad) if j == 0 else float(math.atan2(math.sin(cand[j]), math.cos(cand[j])))
+
+
+def render_fault_table() -> str:
+    """The base error bits and their severity, as a markdown table (docs/mission.md)."""
+    lines = ["| base error bit | severity |", "|---|---|"]
+    lines += [f"| `{name}` | {sev.name} |" for name, sev in FAULT_SEVERITY.items()]
+    lines.append("| any other (`bit_<n>`) | WARN |")
+    return "\n".join(lines) + "\n"

@@ -66,8 +66,9 @@ class Rig:
     scenario: Optional[Scenario] = None
     world: Any = None
     session_alive: Callable[[], bool] = lambda: True
-    emulators: List[Any] = field(default_factory=list)   # started; stopped by close()
+    emulators: List[Any] = field(default_factory=list)   # started; stopped by close() (kept for inspection)
     _open: bool = False
+    _emulators_stopped: bool = False
 
     def open(self, arm: bool = True) -> None:
         """Open the pose source, the sensor and the base (in that order) and arm the base."""
@@ -89,12 +90,13 @@ class Rig:
                 drv.close()
             except Exception:  # best effort: closing must reach the emulators
                 pass
-        ems, self.emulators = self.emulators, []
-        for em in reversed(ems):
-            try:
-                em.stop()
-            except Exception:
-                pass
+        if not self._emulators_stopped:
+            self._emulators_stopped = True
+            for em in reversed(self.emulators):
+                try:
+                    em.stop()
+                except Exception:
+                    pass
         self._open = False
 
     def __enter__(self) -> Rig:
@@ -889,12 +891,14 @@ def run_mission(cfg: MissionConfig, out_dir: Optional[str] = None, resume_log: O
         cfg = science_from_header(cfg, contents.header)
         env = from_dict(EnvConfig, contents.header["env"])
         rp = MissionRunner.resume_point(contents)
+        policy, info = make_mission_policy(cfg, env)      # a bad model fails here, before any driver opens
         rig = build_rig(cfg, env, start_pose=rp.last_pose if cfg.drivers.kind != "real" else None,
                         start_s=float(contents.records[-1]["t_s"]))
         log_path = Path(resume_log)
     else:
         env = cfg.env_config()
         rp = None
+        policy, info = make_mission_policy(cfg, env)
         rig = build_rig(cfg, env)
         folder = Path(out_dir) if out_dir else Path(cfg.log.dir) / f"{cfg.robot_id}-{time.strftime('%Y%m%d-%H%M%S')}"
         log_path = folder / LOG_NAME
@@ -902,8 +906,8 @@ def run_mission(cfg: MissionConfig, out_dir: Optional[str] = None, resume_log: O
     try:
         tel = open_telemetry(cfg, rig.clock)
         with MissionLog(log_path, fsync=cfg.log.fsync, append=resume_log is not None) as log:
-            runner = MissionRunner(cfg, rig, log, env=env, telemetry=tel, progress=progress, resume=rp,
-                                   crash_after_steps=crash_after_steps)
+            runner = MissionRunner(cfg, rig, log, env=env, policy=policy, policy_info=info, telemetry=tel,
+                                   progress=progress, resume=rp, crash_after_steps=crash_after_steps)
             result = runner.run()
     finally:
         rig.close()

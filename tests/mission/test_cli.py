@@ -1,0 +1,96 @@
+"""The CLI subcommands: fieldste demo, mission (--check, --resume), replay."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from mission.cli import main
+from mission.demo import SUMMARY_KEYS
+from mission.log import read_log
+from mission.plot import read_png_size
+
+
+@pytest.fixture(scope="module")
+def demo_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demo") / "run"
+    rc = main(["demo", "--out", str(out)])
+    return rc, out
+
+
+def test_demo_writes_summary_json_with_exactly_the_documented_keys(demo_run):
+    rc, out = demo_run
+    assert rc == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert tuple(summary) == SUMMARY_KEYS == ("success", "estimate_xyq", "error_m", "steps", "travel_m",
+                                              "decision_ms_median")
+    assert summary["success"] is True and summary["error_m"] < 1.0 and len(summary["estimate_xyq"]) == 3
+
+
+def test_demo_run_folder_holds_the_log_and_a_png(demo_run):
+    _, out = demo_run
+    log = read_log(out / "mission.jsonl")
+    assert log.finished and log.header["config"]["drivers"]["kind"] == "sim"
+    data = (out / "mission.png").read_bytes()
+    assert read_png_size(data) == (500, 500)
+
+
+def test_demo_prints_a_line_per_step_and_the_result(demo_run, capsys):
+    rc = main(["demo", "--out", str(demo_run[1].parent / "again"), "--seed", "10"])
+    text = capsys.readouterr().out
+    steps = [line for line in text.splitlines() if line.startswith("step ")]
+    summary = json.loads((demo_run[1].parent / "again" / "summary.json").read_text())
+    assert rc == 0 and len(steps) == summary["steps"]
+    assert "error to the true source" in text and "travelled" in text and "run folder" in text
+
+
+def test_demo_refuses_to_overwrite_a_run_folder(demo_run, capsys):
+    assert main(["demo", "--out", str(demo_run[1])]) == 2
+    assert "already exists" in capsys.readouterr().err
+
+
+def test_replay_cli_reports_match(demo_run, capsys):
+    assert main(["replay", str(demo_run[1] / "mission.jsonl")]) == 0
+    assert "MATCH" in capsys.readouterr().out
+
+
+def test_mission_check_probes_each_driver_without_moving(capsys, tmp_path):
+    assert main(["mission", "--check"]) == 0
+    text = capsys.readouterr().out
+    for name in ("policy", "pose", "gas", "base"):
+        assert f"ok   {name}" in text
+    assert "armed False" in text
+
+
+def test_mission_check_reports_a_bad_config_clearly(tmp_path, capsys):
+    p = tmp_path / "bad.yaml"
+    p.write_text("drivers:\n  kind: real\n")
+    assert main(["mission", "--check", "--config", str(p)]) == 2
+    assert "drivers.limo.url: required" in capsys.readouterr().err
+
+
+def test_mission_check_fails_on_an_unreachable_device(tmp_path, capsys):
+    p = tmp_path / "real.yaml"
+    p.write_text(f"""
+drivers:
+  kind: real
+  limo: {{url: "{tmp_path}/no-limo", open_timeout_s: 0.2}}
+  scd30: {{url: "{tmp_path}/no-scd30", open_timeout_s: 0.2}}
+  pose:
+    session: {{connect: ["tcp/127.0.0.1:9"]}}
+    open_timeout_s: 0.2
+plume: {{tau_s: 50, D_m2_s: 0.2, V_m_s: 0.1, chi_deg: 0}}
+""")
+    assert main(["mission", "--check", "--config", str(p)]) == 1
+    text = capsys.readouterr().out
+    assert "FAIL base" in text and "no-limo" in text and "FAIL gas" in text and "FAIL pose" in text
+
+
+def test_mission_runs_and_resume_of_a_finished_log_is_refused(tmp_path, capsys):
+    cfg = tmp_path / "m.yaml"
+    cfg.write_text("seed: 10\nmax_steps: 40\n")
+    assert main(["mission", "--config", str(cfg), "--out", str(tmp_path / "r")]) == 0
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert out["reason"] == "converged" and set(SUMMARY_KEYS) <= set(out)
+    assert main(["mission", "--config", str(cfg), "--resume", str(tmp_path / "r" / "mission.jsonl")]) == 2

@@ -1,0 +1,144 @@
+"""The ONNX policy: built here with the onnx helper API (a train/dev dependency), run with onnxruntime only."""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+onnx = pytest.importorskip("onnx")
+from onnx import TensorProto, helper  # noqa: E402
+
+from fieldste.config import load_env_config  # noqa: E402
+from fieldste.features import feature_size  # noqa: E402
+from fieldste.filter import ParticleFilter  # noqa: E402
+from fieldste.onnx_policy import OnnxPolicy, PolicyModelError  # noqa: E402
+from fieldste.policies import POLICIES, make_policy  # noqa: E402
+from fieldste.scenarios import generate_scenarios  # noqa: E402
+
+ENV = load_env_config("lab")
+F = feature_size(ENV.features.n_components)
+
+
+def linear_model(path: Path, n_in: int, n_out: int, weight: np.ndarray, bias: np.ndarray) -> Path:
+    """out = obs @ W + b, input 'obs' float32 [N, n_in], output float32 [N, n_out]."""
+    w = helper.make_tensor("W", TensorProto.FLOAT, [n_in, n_out], weight.astype(np.float32).ravel().tolist())
+    b = helper.make_tensor("b", TensorProto.FLOAT, [n_out], bias.astype(np.float32).ravel().tolist())
+    graph = helper.make_graph(
+        [helper.make_node("MatMul", ["obs", "W"], ["mm"]), helper.make_node("Add", ["mm", "b"], ["out"])],
+        "policy", [helper.make_tensor_value_info("obs", TensorProto.FLOAT, ["N", n_in])],
+        [helper.make_tensor_value_info("out", TensorProto.FLOAT, ["N", n_out])], initializer=[w, b])
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 13)])
+    model.ir_version = 8
+    onnx.checker.check_model(model)
+    onnx.save(model, str(path))
+    return path
+
+
+def a_filter() -> ParticleFilter:
+    sc = generate_scenarios(ENV, 1, 3)[0]
+    pf = ParticleFilter.for_scenario(ENV, sc, np.random.default_rng(0))
+    pf.update(2.0, 2.0, 10.0)
+    return pf
+
+
+def test_a_direction_vector_model_loads_and_acts(tmp_path):
+    # a constant direction (dx, dy) = (-1, 1): heading atan2(1, -1) = 135 deg whatever the belief
+    p = linear_model(tmp_path / "vec.onnx", F, 2, np.zeros((F, 2)), np.array([-1.0, 1.0]))
+    pol = OnnxPolicy(p, ENV)
+    assert pol.output_kind == "vector" and len(pol.sha256) == 64
+    pol.reset()
+    h = pol.act(a_filter(), (2.0, 2.0))
+    assert h == pytest.approx(math.radians(135.0), abs=1e-6)
+    assert pol.last_obs.shape == (1, F) and pol.last_obs.dtype == np.float32
+
+
+def test_a_heading_model_reads_the_belief_features(tmp_path):
+    # heading = 2 * (agent x / W), the feature before last: the output depends on the observation
+    w = np.zeros((F, 1))
+    w[F - 2, 0] = 2.0
+    pol = OnnxPolicy(linear_model(tmp_path / "h.onnx", F, 1, w, np.zeros(1)), ENV)
+    assert pol.output_kind == "heading"
+    pf = a_filter()
+    assert pol.act(pf, (2.0, 2.0)) == pytest.approx(2.0 * 2.0 / 8.0, abs=1e-6)
+    assert pol.act(pf, (6.0, 2.0)) == pytest.approx(2.0 * 6.0 / 8.0, abs=1e-6)
+
+
+def test_it_is_registered_as_the_onnx_policy(tmp_path):
+    p = linear_model(tmp_path / "vec.onnx", F, 2, np.zeros((F, 2)), np.array([1.0, 0.0]))
+    assert "onnx" in POLICIES
+    pol = make_policy("onnx", ENV, model_path=str(p))
+    assert isinstance(pol, OnnxPolicy) and pol.act(a_filter(), (1.0, 1.0)) == pytest.approx(0.0)
+
+
+def test_a_missing_model_fails_at_construction_naming_the_file(tmp_path):
+    missing = tmp_path / "models" / "nope.onnx"
+    with pytest.raises(PolicyModelError, match=rf"not found: {missing}.*\[N, {F}\]"):
+        OnnxPolicy(missing, ENV)
+
+
+def test_a_corrupt_model_fails_at_construction_naming_the_file(tmp_path):
+    bad = tmp_path / "corrupt.onnx"
+    bad.write_bytes(b"\x08\x07this is not a protobuf model\xff\xfe")
+    with pytest.raises(PolicyModelError, match=r"corrupt.onnx: not a loadable ONNX model"):
+        OnnxPolicy(bad, ENV)
+
+
+def test_a_model_of_the_wrong_input_size_fails_with_expected_and_actual(tmp_path):
+    p = linear_model(tmp_path / "small.onnx", 10, 2, np.zeros((10, 2)), np.zeros(2))
+    with pytest.raises(PolicyModelError, match=rf"small.onnx: input 'obs' has 10 features, expected {F}"):
+        OnnxPolicy(p, ENV)
+
+
+def test_a_model_with_another_input_name_or_output_shape_is_refused(tmp_path):
+    w = helper.make_tensor("W", TensorProto.FLOAT, [F, 3], [0.0] * (F * 3))
+    graph = helper.make_graph([helper.make_node("MatMul", ["x", "W"], ["out"])], "g",
+                              [helper.make_tensor_value_info("x", TensorProto.FLOAT, ["N", F])],
+                              [helper.make_tensor_value_info("out", TensorProto.FLOAT, ["N", 3])], initializer=[w])
+    m = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 13)])
+    m.ir_version = 8
+    onnx.save(m, str(tmp_path / "x.onnx"))
+    with pytest.raises(PolicyModelError, match=r"expected an input named 'obs', the model has \['x'\]"):
+        OnnxPolicy(tmp_path / "x.onnx", ENV)
+    p = linear_model(tmp_path / "three.onnx", F, 3, np.zeros((F, 3)), np.zeros(3))
+    with pytest.raises(PolicyModelError, match=r"must be \[N, 1\] .* or \[N, 2\] .*, got \[1, 3\]"):
+        OnnxPolicy(p, ENV)
+
+
+def test_a_mission_with_an_onnx_policy_runs_and_logs_the_model_hash(tmp_path):
+    from mission.config import default_mission_config
+    from mission.demo import override
+    from mission.log import read_log
+    from mission.runner import run_mission
+    p = linear_model(tmp_path / "east.onnx", F, 2, np.zeros((F, 2)), np.array([1.0, 0.2]))
+    cfg = override(default_mission_config(), {"policy": {"onnx": str(p)}, "max_steps": 3})
+    result = run_mission(cfg, out_dir=str(tmp_path / "run"))
+    log = read_log(result.log_path)
+    assert log.header["policy"]["name"] == "onnx" and log.header["policy"]["model_sha256"] == OnnxPolicy(p, ENV).sha256
+    assert result.steps == 3
+    assert all(d["policy_heading_rad"] == pytest.approx(math.atan2(0.2, 1.0), abs=1e-6) for d in log.of("decision"))
+
+
+def test_a_mission_with_a_broken_model_fails_before_the_drivers_open(tmp_path):
+    from mission.config import default_mission_config
+    from mission.demo import override
+    from mission.runner import run_mission
+    bad = tmp_path / "broken.onnx"
+    bad.write_bytes(b"garbage")
+    cfg = override(default_mission_config(), {"policy": {"onnx": str(bad)}})
+    with pytest.raises(PolicyModelError, match="broken.onnx"):
+        run_mission(cfg, out_dir=str(tmp_path / "run"))
+    assert not (tmp_path / "run").exists()
+
+
+def test_the_onnx_policy_never_imports_torch(tmp_path):
+    p = linear_model(tmp_path / "vec.onnx", F, 2, np.zeros((F, 2)), np.array([0.0, 1.0]))
+    code = ("import sys; from fieldste.config import load_env_config; from fieldste.onnx_policy import OnnxPolicy;"
+            f"OnnxPolicy({str(p)!r}, load_env_config('lab')); import mission.runner, mission.demo;"
+            "print('torch' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
