@@ -44,6 +44,7 @@ from mission.replay import filter_from_log, filter_seed, make_filter
 
 POSE_LOG_EVERY_S = 10.0
 POSE_LOG_MOVED_M = 0.05
+HEALTH_EVERY_S = 5.0
 
 
 class SimulatedCrash(RuntimeError):
@@ -352,6 +353,7 @@ class MissionRunner:
         self.state: Optional[MissionState] = None
         self.result: Optional[MissionResult] = None
         self._last_base_ok = -math.inf
+        self._last_health_s = -math.inf
         self._last_pose_log: Optional[Tuple[float, float, float]] = None
         self._cmd_lock = threading.Lock()
         self._abort = False
@@ -482,7 +484,8 @@ class MissionRunner:
         for ev in v.events:
             self.log.write("failsafe", now, name=ev.name, severity=ev.severity.name, previous=ev.previous.name,
                            detail=ev.detail)
-        if v.events or v.severity != self.verdict.severity:
+        if v.events or v.severity != self.verdict.severity or now - self._last_health_s >= HEALTH_EVERY_S:
+            self._last_health_s = now
             self._tel("publish_health", v.severity, conditions=list(self.arbiter.active()),
                       drivers={"pose": "stale" if not age <= self.cfg.failsafe.pose_max_age_s else "ok",
                                "base": "estop" if estop else ("fault" if faults else "ok"),

@@ -94,3 +94,16 @@ def test_mission_runs_and_resume_of_a_finished_log_is_refused(tmp_path, capsys):
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert out["reason"] == "converged" and set(SUMMARY_KEYS) <= set(out)
     assert main(["mission", "--config", str(cfg), "--resume", str(tmp_path / "r" / "mission.jsonl")]) == 2
+
+
+@pytest.mark.timeout(120)
+def test_demo_hil_runs_the_real_drivers_on_the_emulators_and_says_it_is_shortened(tmp_path, capsys):
+    out = tmp_path / "hil"
+    assert main(["demo", "--hil", "--max-steps", "1", "--seed", "27", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "REAL time; shortened" in text and "127.0.0.1" in text
+    summary = json.loads((out / "summary.json").read_text())
+    assert tuple(summary) == SUMMARY_KEYS and summary["steps"] == 1
+    log = read_log(out / "mission.jsonl")
+    assert log.header["driver_kind"] == "hil" and len(log.of("measurement")) == 2
+    assert read_png_size((out / "mission.png").read_bytes()) == (500, 500)
