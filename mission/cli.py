@@ -132,6 +132,19 @@ def _mission_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", default=None, help="run folder (default: <log.dir>/<robot_id>-<time>)")
 
 
+def _stop_on_sigterm() -> None:
+    """systemd stops the service with SIGTERM: turn it into SystemExit so the runner stops the base, logs the
+    interruption and closes the drivers (the mission can then be resumed)."""
+    import signal
+    import threading
+
+    def handler(signum, frame):
+        raise SystemExit(128 + signum)
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, handler)
+
+
 def _mission_run(args: argparse.Namespace) -> int:
     from drivers.errors import DriverError
     from mission.config import default_mission_config, load_mission_config
@@ -145,6 +158,7 @@ def _mission_run(args: argparse.Namespace) -> int:
         for r in results:
             print(f"  {'ok  ' if r.ok else 'FAIL'} {r.driver:6s} {r.detail}")
         return 0 if all(r.ok for r in results) else 1
+    _stop_on_sigterm()
     try:
         result = run_mission(cfg, out_dir=args.out, resume_log=args.resume, progress=ProgressPrinter())
     except DriverError as exc:

@@ -7,7 +7,9 @@ source and the distance travelled, and leaves a run folder: ``mission.jsonl`` (t
 ``--hil`` runs the same mission through the real drivers against the device emulators: the Limo and the SCD30
 on ptys, the FAST-LIO2 pose over Zenoh on 127.0.0.1 (multicast scouting off). That runs in real time, so the
 hil demo is shortened (:data:`HIL_OVERRIDES`): settle and recovery cut to seconds, an SCD30 tau63 of 0.5 s (at
-its 2 s interval), faster motion, and at most ``HIL_MAX_STEPS`` moves; it says so in its output.
+its 2 s interval), faster motion, at most ``HIL_MAX_STEPS`` moves, and (without ``--seed``/``--config``) seed
+:data:`HIL_DEFAULT_SEED`, a scenario infotaxis solves in about 12 steps; it says so in its output. The hil run is
+real-time and its noise draws depend on timing, so its trajectory is not reproducible step for step.
 """
 
 from __future__ import annotations
@@ -27,7 +29,8 @@ from mission.plot import mission_picture, write_png
 from mission.runner import MissionResult, MissionRunner, build_rig, make_mission_policy
 
 SUMMARY_KEYS = ("success", "estimate_xyq", "error_m", "steps", "travel_m", "decision_ms_median")
-HIL_MAX_STEPS = 15
+HIL_MAX_STEPS = 25
+HIL_DEFAULT_SEED = 27   # without --seed (and --config), --hil takes a scenario solved in ~12 steps (about a minute)
 HIL_OVERRIDES: Dict[str, Any] = {
     "max_steps": HIL_MAX_STEPS,
     "sampling": {"settle_s": 8.0, "recovery_s": 0.5, "read_timeout_s": 5.0},
@@ -112,6 +115,8 @@ def run_demo(hil: bool = False, seed: Optional[int] = None, out: Optional[str] =
     """Run the demo mission; returns the result and the run folder."""
     if cfg is None:
         cfg = load_mission_config(config) if config else default_mission_config()
+        if hil and seed is None and not config:
+            seed = HIL_DEFAULT_SEED
     if seed is not None:
         cfg = dataclasses.replace(cfg, seed=int(seed))
     if hil:
@@ -126,7 +131,8 @@ def run_demo(hil: bool = False, seed: Optional[int] = None, out: Optional[str] =
         pr._p(f"fieldste demo --hil: real drivers against the emulators (Limo and SCD30 on ptys, pose over Zenoh "
               f"on 127.0.0.1, multicast off), in REAL time; shortened: settle {cfg.sampling.settle_s:g} s, "
               f"recovery {cfg.sampling.recovery_s:g} s, SCD30 tau63 {cfg.drivers.hil.scd30_tau63_s:g} s at its "
-              f"{cfg.drivers.hil.scd30_interval_s} s interval, at most {env.max_steps} steps.")
+              f"{cfg.drivers.hil.scd30_interval_s} s interval, faster moves, at most {env.max_steps} steps; "
+              f"seed {cfg.seed}.")
     else:
         pr._p(f"fieldste demo: {env.name} set-up ({env.area_m[0]:g} m x {env.area_m[1]:g} m, {env.step_m:g} m "
               f"steps), {kind} drivers, simulated clock, policy {cfg.policy.name}, seed {cfg.seed}; settle "
