@@ -132,17 +132,18 @@ def _mission_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", default=None, help="run folder (default: <log.dir>/<robot_id>-<time>)")
 
 
-def _stop_on_sigterm() -> None:
+def _stop_on_sigterm():
     """systemd stops the service with SIGTERM: turn it into SystemExit so the runner stops the base, logs the
-    interruption and closes the drivers (the mission can then be resumed)."""
+    interruption and closes the drivers (the mission can then be resumed). Returns the previous handler."""
     import signal
     import threading
 
     def handler(signum, frame):
         raise SystemExit(128 + signum)
 
-    if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGTERM, handler)
+    if threading.current_thread() is not threading.main_thread():
+        return None
+    return signal.signal(signal.SIGTERM, handler)
 
 
 def _mission_run(args: argparse.Namespace) -> int:
@@ -158,12 +159,16 @@ def _mission_run(args: argparse.Namespace) -> int:
         for r in results:
             print(f"  {'ok  ' if r.ok else 'FAIL'} {r.driver:6s} {r.detail}")
         return 0 if all(r.ok for r in results) else 1
-    _stop_on_sigterm()
+    import signal
+    previous = _stop_on_sigterm()
     try:
         result = run_mission(cfg, out_dir=args.out, resume_log=args.resume, progress=ProgressPrinter())
     except DriverError as exc:
         print(f"fieldste mission: driver error: {exc}", file=sys.stderr)
         return 3
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
     print(json.dumps({"reason": result.reason, "detail": result.detail, "log": result.log_path,
                       **result.summary()}))
     return 0 if result.reason in ("converged", "step_limit") else 1
