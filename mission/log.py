@@ -17,6 +17,7 @@ import hashlib
 import json
 import math
 import os
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -77,6 +78,7 @@ class MissionLog:
         self.fsync = bool(fsync)
         self.append = bool(append)
         self._f = None
+        self._lock = threading.Lock()       # records from other threads (operator commands) never interleave
         self.records_written = 0
         self.torn_bytes_dropped = 0
 
@@ -107,11 +109,15 @@ class MissionLog:
         rec = {"type": rtype, "t_s": t_s, "wall": time.time()}
         rec.update(fields)
         line = json.dumps(_clean(rec), separators=(",", ":"), allow_nan=False)
-        self._f.write(line + "\n")
-        self._f.flush()
-        if self.fsync:
-            os.fsync(self._f.fileno())
-        self.records_written += 1
+        with self._lock:
+            f = self._f
+            if f is None:
+                raise LogError(f"{self.path}: write() after close()")
+            f.write(line + "\n")
+            f.flush()
+            if self.fsync:
+                os.fsync(f.fileno())
+            self.records_written += 1
         return rec
 
     @property
@@ -119,7 +125,8 @@ class MissionLog:
         return self._f is not None
 
     def close(self) -> None:
-        f, self._f = self._f, None
+        with self._lock:
+            f, self._f = self._f, None
         if f is not None:
             f.flush()
             if self.fsync:

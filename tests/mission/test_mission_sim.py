@@ -320,3 +320,19 @@ def test_resume_after_a_torn_last_line(tmp_path):
 def test_a_finished_mission_is_not_resumed(nominal):
     with pytest.raises(ValueError, match="already finished"):
         run_mission(default_mission_config(), resume_log=str(nominal[2].path))
+
+
+def test_a_fixed_background_reads_nothing_during_settle_and_averaging_takes_n_fresh_samples(tmp_path):
+    cfg = cfg_for(10, max_steps=3, sampling={"background": "fixed", "background_ppm": 420.0,
+                                             "samples_to_average": 3})
+    result, _, log = run_sim(tmp_path, cfg)
+    assert not [s for s in log.of("sample") if s["phase"] == "SETTLE"]
+    bg = log.last("background")
+    assert (bg["background_ppm"], bg["source"]) == (420.0, "fixed")
+    assert log.of("measurement")[0]["t_s"] >= 240.0
+    moves = log.of("move")
+    for i, m in enumerate(log.of("measurement")):
+        assert len(m["raw_ppm"]) == 3 and len(set(m["sample_stamp_s"])) == 3
+        if i:
+            assert min(m["sample_stamp_s"]) - moves[i - 1]["t_s"] >= 5.0 - 1e-9
+    assert result.steps == 3
