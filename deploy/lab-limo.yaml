@@ -64,6 +64,7 @@ telemetry:
     mode: peer
     listen: [tcp/0.0.0.0:7448]   # monitors connect here (see zenoh-monitor-acl.json5)
   remote_commands: false         # abort / pause / resume from a monitor: enable deliberately
+  acl_file: /etc/fieldste/zenoh-monitor-acl.json5   # monitors may read telemetry and nothing else
 log:
   dir: runs
   fsync: true

@@ -21,7 +21,6 @@ import numpy as np
 from fieldste.config import EnvConfig
 from fieldste.features import BeliefFeatures, feature_size
 from fieldste.filter import ParticleFilter
-from fieldste.policies import POLICIES
 
 INPUT_NAME = "obs"
 
@@ -114,10 +113,8 @@ class OnnxPolicy:
         return h
 
 
-def _factory(cfg: EnvConfig, model_path: str | Path = "", **kwargs) -> OnnxPolicy:
+def make_onnx_policy(cfg: EnvConfig, model_path: str | Path = "", **kwargs) -> OnnxPolicy:
+    """The ``onnx`` entry of :data:`fieldste.policies.POLICIES` (``make_policy("onnx:PATH", cfg)``)."""
     if not model_path:
         raise PolicyModelError("the onnx policy needs model_path (a .onnx file)")
     return OnnxPolicy(model_path, cfg, **kwargs)
-
-
-POLICIES.setdefault("onnx", _factory)

@@ -89,16 +89,26 @@ class InformationPolicy:
 
 PolicyFactory = Callable[..., Policy]
 
+
+def _onnx(cfg: EnvConfig, **kwargs) -> Policy:
+    from fieldste.onnx_policy import make_onnx_policy  # onnxruntime is loaded only when asked for
+    return make_onnx_policy(cfg, **kwargs)
+
+
 POLICIES: Dict[str, PolicyFactory] = {
     "infotaxis": lambda cfg, **kw: InformationPolicy(cfg, "mi", **kw),
     "entrotaxis": lambda cfg, **kw: InformationPolicy(cfg, "entropy", **kw),
+    "onnx": _onnx,
 }
 
 
 def make_policy(name: str, cfg: EnvConfig, **kwargs) -> Policy:
-    """A policy by name (``infotaxis``, ``entrotaxis``; others register in :data:`POLICIES`)."""
+    """A policy by name: ``infotaxis``, ``entrotaxis``, or ``onnx:PATH`` (an ONNX model file; also
+    ``make_policy("onnx", cfg, model_path=PATH)``). Others register in :data:`POLICIES`."""
+    if name.startswith("onnx:"):
+        name, kwargs = "onnx", {**kwargs, "model_path": name[len("onnx:"):]}
     try:
         factory = POLICIES[name]
     except KeyError:
-        raise ValueError(f"unknown policy {name!r}; known: {sorted(POLICIES)}") from None
+        raise ValueError(f"unknown policy {name!r}; known: {sorted(POLICIES)} (onnx as onnx:PATH)") from None
     return factory(cfg, **kwargs)

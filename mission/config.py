@@ -202,7 +202,8 @@ class TelemetryConfig:
     enabled: bool = False
     session: Optional[ZenohSessionConfig] = None
     remote_commands: bool = False
-    command_key: Optional[str] = None   # default: fieldste/<robot_id>/command
+    command_key: Optional[str] = None   # default: fieldste/<robot_id>/cmd (mission.telemetry)
+    acl_file: Optional[str] = None      # a Zenoh access_control block (JSON5) applied to the session
 
     def validate(self, path: str) -> None:
         if self.enabled and self.session is None:

@@ -39,10 +39,10 @@ class Severity(IntEnum):
 FAULT_SEVERITY: Dict[str, Severity] = {
     "battery_warning": Severity.WARN,
     "rc_lost": Severity.WARN,
-    "comm": Severity.HOLD,
+    "high_level_comm": Severity.HOLD,
     "low_battery": Severity.STOP,
     "motor_1": Severity.STOP, "motor_2": Severity.STOP, "motor_3": Severity.STOP, "motor_4": Severity.STOP,
-    "motor_driver": Severity.STOP,
+    "drive_status": Severity.STOP,
     "steering_encoder": Severity.STOP,
     "vehicle_exception": Severity.STOP,
 }

@@ -864,7 +864,7 @@ def open_telemetry(cfg: MissionConfig, clock: Clock):
         return None
     from mission.telemetry import Telemetry
     return Telemetry(tc.session, cfg.robot_id, commands_enabled=tc.remote_commands, command_key=tc.command_key,
-                     clock=clock)
+                     clock=clock, acl_file=tc.acl_file)
 
 
 def science_from_header(cfg: MissionConfig, header: Dict[str, Any]) -> MissionConfig:

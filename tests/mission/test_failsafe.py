@@ -100,8 +100,8 @@ def test_sensor_errors_hold_clears_when_a_reading_succeeds():
 
 
 @pytest.mark.parametrize("faults, level", [
-    (("battery_warning",), Severity.WARN), (("rc_lost",), Severity.WARN), (("comm",), Severity.HOLD),
-    (("low_battery",), Severity.STOP), (("motor_2",), Severity.STOP), (("motor_driver",), Severity.STOP),
+    (("battery_warning",), Severity.WARN), (("rc_lost",), Severity.WARN), (("high_level_comm",), Severity.HOLD),
+    (("low_battery",), Severity.STOP), (("motor_2",), Severity.STOP), (("drive_status",), Severity.STOP),
     (("bit_13",), Severity.WARN), (("battery_warning", "motor_1"), Severity.STOP),
     (("vehicle_exception",), Severity.STOP)])
 def test_base_error_bits_map_to_their_severity(faults, level):
@@ -180,3 +180,10 @@ def test_safe_heading_in_a_corner_and_with_a_margin():
 
 def test_no_safe_heading_when_the_step_does_not_fit():
     assert safe_heading((0.5, 0.5), 0.0, 2.0, (1.0, 1.0)) is None
+
+
+def test_every_fault_the_limo_driver_reports_has_a_severity():
+    from drivers.limo.protocol import ERROR_BITS
+    from mission.failsafe import FAULT_SEVERITY
+    missing = [name for _, name in ERROR_BITS if name not in FAULT_SEVERITY]
+    assert not missing, f"failsafe table lacks the driver's fault names {missing}"

@@ -73,6 +73,19 @@ def test_it_is_registered_as_the_onnx_policy(tmp_path):
     assert "onnx" in POLICIES
     pol = make_policy("onnx", ENV, model_path=str(p))
     assert isinstance(pol, OnnxPolicy) and pol.act(a_filter(), (1.0, 1.0)) == pytest.approx(0.0)
+    assert isinstance(make_policy(f"onnx:{p}", ENV), OnnxPolicy)
+
+
+def test_evaluate_runs_an_onnx_policy_from_the_cli(tmp_path):
+    import json
+
+    from mission.cli import main
+    p = linear_model(tmp_path / "vec.onnx", F, 2, np.zeros((F, 2)), np.array([1.0, 0.0]))
+    out = tmp_path / "e.json"
+    assert main(["evaluate", "--env", "lab", "--policy", f"onnx:{p}", "--episodes", "1", "--no-progress",
+                 "--json", str(out)]) == 0
+    d = json.loads(out.read_text())
+    assert d["policy"] == f"onnx:{p}" and d["episodes"] == 1
 
 
 def test_a_missing_model_fails_at_construction_naming_the_file(tmp_path):
