@@ -204,7 +204,7 @@ class FeatureConfig:
     """Weighted GMM belief features (eq. 13)."""
 
     n_components: int = rng_field(3, lo=1, hi=10)
-    em_iterations: int = rng_field(5, lo=1, hi=100, doc="warm-started EM iterations per step")
+    em_iterations: int = rng_field(3, lo=1, hi=100, doc="warm-started EM iterations per step")
     em_iterations_cold: int = rng_field(15, lo=1, hi=200, doc="EM iterations from a k-means++ start")
     ridge: float = rng_field(1e-4, lo=0.0, hi=1.0, doc="covariance ridge, normalised units^2")
     n_particles: int = rng_field(500, lo=0, hi=1_000_000, doc="systematic subsample the mixture is fitted to; 0 = all")

@@ -177,7 +177,7 @@ def format_table(summary: Dict) -> str:
              "-" if mtd is None else f"{mtd:.1f}", f"{summary['mean_steps']:.1f}",
              f"{summary['decision_ms']['median']:.2f} / {summary['decision_ms']['p95']:.2f}")]
     paper = PAPER_TABLE_IV.get(summary["policy"])
-    if paper is not None and col is not None:
+    if paper is not None and col is not None and "scenarios_file" not in summary:  # the paper's own scenarios
         rows.append((f"{summary['policy']} (paper, Table IV)", f"{paper[col]:.1f}", f"{paper[col + 1]:.1f}", "-",
                      "-"))
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]

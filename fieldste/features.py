@@ -4,7 +4,7 @@ scikit-learn's ``GaussianMixture`` takes no sample weights, so this is a small w
 log-responsibilities with logsumexp; the M-step weights each particle by its filter weight; a ridge keeps the
 covariances positive definite; a component whose mass collapses is re-seeded (weighted k-means++ draw). The first
 fit of an episode starts from weighted k-means++ and runs ``em_iterations_cold``; later steps warm-start from the
-previous mixture and run ``em_iterations``.
+previous mixture and run ``em_iterations`` (3).
 
 The mixture is fitted to a deterministic systematic subsample of ``n_particles`` particles (all with 0), which
 represents the same weighted distribution at a quarter of the cost.

@@ -168,10 +168,10 @@ def systematic_indices(logw: np.ndarray, rng: np.random.Generator) -> np.ndarray
 
 def weighted_mean_cov(theta: np.ndarray, logw: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
     """Eq. 21: weighted mean ``(B, 3)`` and covariance ``(B, 3, 3)`` of the particles."""
-    w = np.exp(logw)
-    mean = np.einsum("bn,bni->bi", w, theta)
+    w = np.exp(logw)[:, None, :]                                      # (B, 1, Np)
+    mean = (w @ theta)[:, 0, :]
     d = theta - mean[:, None, :]
-    cov = np.einsum("bn,bni,bnj->bij", w, d, d)
+    cov = (w * d.swapaxes(1, 2)) @ d
     return mean, cov
 
 

@@ -86,16 +86,16 @@ def _xlogx(p: np.ndarray) -> np.ndarray:
 
 def mutual_information_from_probs(p: np.ndarray, logw: np.ndarray) -> np.ndarray:
     """Eq. 19 from bin probabilities ``p (B, C, Np, M)``: I = H(P(b)) - sum_i w_i H(P(b | i)), in nats."""
-    w = np.exp(logw)[:, None, :]                                      # (B, 1, Np)
-    pb = np.einsum("bn,bknm->bkm", w[:, 0], p)
+    w = np.exp(logw)[:, None, None, :]                                # (B, 1, 1, Np)
+    pb = (w @ p)[:, :, 0, :]                                          # (B, C, M)
     h_pred = -_xlogx(pb).sum(axis=-1)
-    h_cond = -np.einsum("bkn,bkn->bk", np.broadcast_to(w, p.shape[:3]), _xlogx(p).sum(axis=-1))
+    h_cond = -(w @ _xlogx(p).sum(axis=-1)[..., None])[..., 0, 0]     # (B, C)
     return np.maximum(h_pred - h_cond, 0.0)
 
 
 def predictive_entropy_from_probs(p: np.ndarray, logw: np.ndarray) -> np.ndarray:
     """Entrotaxis: H(P(b)) of the predictive measurement distribution, in nats."""
-    pb = np.einsum("bn,bknm->bkm", np.exp(logw), p)
+    pb = (np.exp(logw)[:, None, None, :] @ p)[:, :, 0, :]
     return -_xlogx(pb).sum(axis=-1)
 
 
