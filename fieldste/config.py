@@ -126,15 +126,21 @@ def to_dict(obj: Any) -> Any:
     return obj
 
 
+def read_yaml(source: str | Path, what: str = "config file") -> Any:
+    """The parsed YAML of a file; a missing file or bad YAML raises :class:`ConfigError` naming it."""
+    p = Path(source)
+    try:
+        return yaml.safe_load(p.read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"{what} not found: {p}") from None
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{p}: not valid YAML: {exc}") from None
+
+
 def load_yaml(cls: Type[T], source: str | Path, path: str = "") -> T:
     """Load ``cls`` from a YAML file; the error names the file as well as the key path."""
     p = Path(source)
-    try:
-        data = yaml.safe_load(p.read_text())
-    except FileNotFoundError:
-        raise ConfigError(f"config file not found: {p}") from None
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{p}: not valid YAML: {exc}") from None
+    data = read_yaml(p)
     try:
         return from_dict(cls, data, path)
     except ConfigError as exc:

@@ -20,7 +20,7 @@ import yaml
 from drivers.motion import MoveLimits
 from drivers.zenoh_pose import ZenohPoseConfig
 from drivers.zenoh_session import ZenohSessionConfig
-from fieldste.config import ConfigError, EnvConfig, from_dict, load_env_config, rng_field, to_dict
+from fieldste.config import ConfigError, EnvConfig, from_dict, load_env_config, read_yaml, rng_field, to_dict
 from fieldste.units import co2_mg_m3_per_ppm
 
 DEFAULT_CONFIG_PATH = Path(__file__).resolve().parent / "default_config.yaml"
@@ -276,12 +276,7 @@ def mission_config_from_dict(data: Any) -> MissionConfig:
 def load_mission_config(source: str | Path) -> MissionConfig:
     """A mission config from YAML; errors name the file and the key path."""
     p = Path(source)
-    try:
-        data = yaml.safe_load(p.read_text())
-    except FileNotFoundError:
-        raise ConfigError(f"mission config not found: {p}") from None
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{p}: not valid YAML: {exc}") from None
+    data = read_yaml(p, "mission config")
     try:
         cfg = mission_config_from_dict(data)
     except ConfigError as exc:
