@@ -2,16 +2,44 @@
 
 from __future__ import annotations
 
+import os
 import threading
 import time
 
 import pytest
 
 
+def _open_fds():
+    """This process's open file descriptors that are ptys, sockets or serial devices (what a driver leaks)."""
+    out = set()
+    for fd in os.listdir("/proc/self/fd"):
+        try:
+            target = os.readlink(f"/proc/self/fd/{fd}")
+        except OSError:
+            continue
+        if target.startswith(("socket:", "/dev/pts/", "/dev/ptmx", "/dev/tty")):
+            out.add((fd, target))
+    return out
+
+
 def pytest_addoption(parser):
     parser.addoption("--hw-limo", default=None, help="serial URL of a real Limo base (e.g. /dev/ttyTHS0)")
     parser.addoption("--hw-scd30", default=None, help="serial URL of a real SCD30 (e.g. /dev/scd30)")
     parser.addoption("--hw-zenoh", default=None, help="Zenoh endpoint of a real FAST-LIO2 bridge (tcp/IP:7447)")
+
+
+@pytest.fixture(autouse=True)
+def no_leaked_ports():
+    """Fail a test that leaves a pty, serial port or socket open (a driver or emulator not closed)."""
+    before = _open_fds()
+    yield
+    deadline = time.monotonic() + 2.0
+    while True:
+        leaked = _open_fds() - before
+        if not leaked or time.monotonic() > deadline:
+            break
+        time.sleep(0.05)
+    assert not leaked, f"test left ports open: {sorted(t for _, t in leaked)}"
 
 
 @pytest.fixture(autouse=True)
