@@ -110,15 +110,29 @@ class BatchSTEEnv:
         self.plume = PlumeParams(np.ones(b), np.ones(b), np.zeros(b), np.zeros(b))
         self.mean = np.zeros((b, 3))
         self.cov = np.zeros((b, 3, 3))
+        m = self.cfg.info.n_particles
+        m = m if 0 < m < self.state.n_particles else self.state.n_particles
+        self._sub_theta, self._sub_logw = np.zeros((b, m, 3)), np.zeros((b, m))
         rows = np.arange(b)
         self._start(rows, list(scenarios) if scenarios is not None else None)
-        obs = self.features(self.state.theta, self.state.logw, self.pos)
+        obs = self._observe(rows)
         return obs, {"scenario": list(self.scenarios)}
+
+    def _observe(self, rows: np.ndarray) -> np.ndarray:
+        """Belief features of ``rows`` after their filters changed; also refreshes the information subsample of
+        those rows, which the next step's reward reuses (the belief does not change in between). When the features
+        are fitted to a subsample of the same size, they are fitted to this one: the same deterministic draw, done
+        once instead of twice."""
+        theta, logw = subsample(self.state.theta[rows], self.state.logw[rows], self.cfg.info.n_particles)
+        self._sub_theta[rows], self._sub_logw[rows] = theta, logw
+        if self.cfg.features.n_particles != self.cfg.info.n_particles:
+            theta, logw = self.state.theta[rows], self.state.logw[rows]
+        return self.features(theta, logw, self.pos[rows], rows)
 
     # --------------------------------------------------------------------------------------------- step
     def step_reward_terms(self, new_xy: np.ndarray) -> Dict[str, np.ndarray]:
-        """Eq. 19-22 for moving to ``new_xy (B, 2)``, on the current belief."""
-        theta, logw = subsample(self.state.theta, self.state.logw, self.cfg.info.n_particles)
+        """Eq. 19-22 for moving to ``new_xy (B, 2)``, on the current belief (its information subsample)."""
+        theta, logw = self._sub_theta, self._sub_logw
         c = predict(theta, new_xy[:, None, :], self.plume)
         mi = mutual_information(c, logw, self.cfg.sensor, self.cfg.info)[:, 0]
         d = distance_term(self.mean[:, :2], new_xy)
@@ -147,7 +161,7 @@ class BatchSTEEnv:
         terminated = converged | oob
         truncated = (self.steps >= cfg.max_steps) & ~terminated
         reward = extrinsic_reward(terms["step_reward"], found, oob, cfg.reward)
-        obs = self.features(self.state.theta, self.state.logw, self.pos)
+        obs = self._observe(np.arange(self.batch))
         done = terminated | truncated
         info: Dict[str, Any] = dict(terms)
         info.update(std_xy_m=std, error_m=error, converged=converged, out_of_bounds=oob, found=found,
@@ -164,7 +178,7 @@ class BatchSTEEnv:
             info["final_obs"] = obs[rows].copy()
             if self.autoreset:
                 self._start(rows)
-                obs[rows] = self.features(self.state.theta[rows], self.state.logw[rows], self.pos[rows], rows)
+                obs[rows] = self._observe(rows)
         return obs, reward.astype(np.float64), terminated, truncated, info
 
 

@@ -19,6 +19,7 @@ area: STOP), ``operator_pause`` (remote pause: HOLD).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from enum import IntEnum
@@ -71,12 +72,9 @@ class Thresholds:
 
     @classmethod
     def from_config(cls, fs, area_m: Sequence[float], max_steps: int) -> Thresholds:
-        return cls(area_m=(float(area_m[0]), float(area_m[1])), max_steps=int(max_steps),
-                   pose_max_age_s=fs.pose_max_age_s, pose_lost_s=fs.pose_lost_s, pose_jump_m=fs.pose_jump_m,
-                   max_speed_mps=fs.max_speed_mps, sensor_errors_warn=fs.sensor_errors_warn,
-                   sensor_errors_hold=fs.sensor_errors_hold, sensor_errors_stop=fs.sensor_errors_stop,
-                   base_timeout_s=fs.base_timeout_s, outside_tolerance_m=fs.outside_tolerance_m,
-                   clear_s=fs.clear_s, hold_timeout_s=fs.hold_timeout_s)
+        """Every threshold of the same name from ``fs`` (a :class:`mission.config.FailsafeConfig`)."""
+        same = {f.name: getattr(fs, f.name) for f in dataclasses.fields(cls) if hasattr(fs, f.name)}
+        return cls(area_m=(float(area_m[0]), float(area_m[1])), max_steps=int(max_steps), **same)
 
 
 @dataclass(frozen=True)

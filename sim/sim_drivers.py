@@ -62,6 +62,14 @@ class _Lifecycle:
             raise DriverStateError("open() after close()", port=self.name)
         return self._phase == "new"
 
+    def _close_detaching(self, listener) -> None:
+        """Idempotent close: detach ``listener`` from the simulated clock and refuse further use."""
+        with self._lock:
+            if self._phase == "closed":
+                return
+            self.clock.remove_listener(listener)  # type: ignore[attr-defined]
+            self._phase = "closed"
+
     def __enter__(self):
         self.open()  # type: ignore[attr-defined]
         return self
@@ -272,11 +280,7 @@ class SimGasSensor(_Lifecycle):
                 self._phase = "open"
 
     def close(self) -> None:
-        with self._lock:
-            if self._phase == "closed":
-                return
-            self.clock.remove_listener(self._tick)
-            self._phase = "closed"
+        self._close_detaching(self._tick)
 
     def _true_c(self) -> float:
         x, y, _ = self.world.robot.get()
@@ -370,11 +374,7 @@ class SimPoseSource(_Lifecycle):
                 self._phase = "open"
 
     def close(self) -> None:
-        with self._lock:
-            if self._phase == "closed":
-                return
-            self.clock.remove_listener(self._tick)
-            self._phase = "closed"
+        self._close_detaching(self._tick)
 
     def _sample(self, t: float) -> None:
         f = self.faults
