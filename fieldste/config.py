@@ -188,10 +188,25 @@ class FilterConfig:
 
     n_particles: int = rng_field(2000, lo=10, hi=1_000_000)
     resample_threshold: float = rng_field(0.5, lo=0.0, hi=1.0, doc="resample when N_eff < this * Np")
-    mcmc_steps: int = rng_field(1, lo=0, hi=100, doc="Metropolis-Hastings sweeps after each resampling")
+    mcmc_steps: int = rng_field(1, lo=0, hi=100,
+                                doc="least Metropolis-Hastings sweeps after each resampling (0 = no move)")
+    mcmc_max_steps: int = rng_field(10, lo=1, hi=1000, doc="most sweeps after each resampling")
+    mcmc_target_moves: float = rng_field(1.0, lo=0.0, hi=100.0,
+                                         doc="sweep until the accepted moves per particle reach this")
     mcmc_scale: float = rng_field(2.38**2 / 3.0, lo=1e-6, hi=100.0,
                                   doc="proposal covariance = scale * weighted particle covariance")
+    mcmc_min_std_frac: float = rng_field(0.25, lo=0.0, hi=100.0,
+                                         doc="proposal std floor per position axis, as a fraction of stop_std_m")
+    tempering: bool = True
+    max_temper_stages: int = rng_field(50, lo=1, hi=10_000, doc="most tempering increments per measurement")
     stop_std_m: float = rng_field(0.1, lo=1e-6, doc="converged when sqrt(var_x + var_y) < this (m)")
+    min_distinct_frac: float = rng_field(0.1, lo=0.0, hi=1.0,
+                                         doc="convergence also needs this fraction of distinct particles")
+
+    def validate(self, path: str) -> None:
+        if self.mcmc_max_steps < self.mcmc_steps:
+            raise ConfigError(f"{path + '.' if path else ''}mcmc_max_steps: must be >= mcmc_steps "
+                              f"({self.mcmc_steps}), got {self.mcmc_max_steps}")
 
 
 @dataclass(frozen=True)
@@ -212,7 +227,8 @@ class FeatureConfig:
     n_components: int = rng_field(3, lo=1, hi=10)
     em_iterations: int = rng_field(3, lo=1, hi=100, doc="warm-started EM iterations per step")
     em_iterations_cold: int = rng_field(15, lo=1, hi=200, doc="EM iterations from a k-means++ start")
-    ridge: float = rng_field(1e-4, lo=0.0, hi=1.0, doc="covariance ridge, normalised units^2")
+    ridge: float = rng_field(1e-6, lo=0.0, hi=1.0,
+                             doc="covariance ridge, normalised units^2 (a std floor of 1e-3 of the area)")
     n_particles: int = rng_field(500, lo=0, hi=1_000_000, doc="systematic subsample the mixture is fitted to; 0 = all")
 
 

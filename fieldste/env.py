@@ -8,10 +8,11 @@ single-environment ``gymnasium.Env`` on the same functions (``B = 1``, no auto-r
 One step (docs/conventions.md): heading a_t (radians, wrapped) -> r_{t+1} = r_t + k (cos a, sin a) (eq. 14);
 the step reward is computed on the belief the action was chosen on: I(r_{t+1}) (eq. 19) + d / max(tr Cov_xy,
 floor) with d = -|r_hat_s - r_{t+1}| (eq. 20, 22); leaving the area ends the episode with -5; otherwise the agent
-moves, measures, and the filter updates; convergence (std_xy < stop_std_m) ends it, with +10 when the estimate is
-within the success radius (eq. 23). ``terminated`` = converged or out of bounds; ``truncated`` = step limit.
+moves, measures, and the filter updates; convergence (std_xy < stop_std_m with enough distinct particles) ends
+it, with +10 when the estimate is within the success radius (eq. 23): the one success rule of fieldste.episode.
+``terminated`` = converged or out of bounds; ``truncated`` = step limit.
 
-Observation: the belief features of :mod:`fieldste.features` (``10 K + 5`` floats). Action: ``Box(-pi, pi, (1,))``;
+Observation: the belief features of :mod:`fieldste.features` (``10 K + 7`` floats, layout ``FEATURE_LAYOUT``). Action: ``Box(-pi, pi, (1,))``;
 any value is accepted and wraps modulo 2 pi.
 """
 
@@ -22,16 +23,16 @@ from typing import Any, Dict, List, Optional, Sequence
 import numpy as np
 
 from fieldste.config import EnvConfig, load_env_config
-from fieldste.episode import inside_area, next_position, outcome
+from fieldste.episode import inside_area, next_position, outcome, success_at_end
 from fieldste.features import BeliefFeatures, feature_size
 from fieldste.filter import (
     PlumeParams,
+    assimilate,
+    converged,
     init_state,
     predict,
-    resample_move,
     reset_rows,
     std_xy,
-    update,
     weighted_mean_cov,
 )
 from fieldste.information import mutual_information, subsample
@@ -47,24 +48,51 @@ except ImportError:  # pragma: no cover
     spaces = None
 
 
+REWARD_MODES = ("active", "sparse")
+
+
+def episode_rng(seed: int, scenario: Scenario) -> np.random.Generator:
+    """The filter's and the features' random stream of one episode: spawned from ``SeedSequence([seed,
+    scenario.seed])``, so an episode depends only on its scenario, the env seed and the actions, never on the batch
+    size or on which other rows reset when."""
+    return np.random.default_rng(np.random.SeedSequence([int(seed), int(scenario.seed)]))
+
+
 class BatchSTEEnv:
-    """B environments in lockstep. ``scenarios`` (optional) are used in order, cycling; else drawn from the seed."""
+    """B environments in lockstep. ``scenarios`` (optional) are used in order, cycling; else drawn from the seed.
+
+    ``reward``: ``"active"`` (eq. 23: the active perception step reward, +10 found, -5 out of bounds) or
+    ``"sparse"`` (+10 found, -5 out of bounds, 0 otherwise; the information terms are then not computed and the
+    ``mi``/``distance``/``step_reward`` entries of ``info`` are zeros).
+
+    Auto-reset (gymnasium 1.x "same-step" mode): when a row's episode ends, the returned observation is the first
+    of its next episode; the terminal observation is ``info["final_obs"]`` ``(B, F)`` with the mask
+    ``info["_final_obs"]`` ``(B,)`` (rows where it is False hold zeros), and the outcome of the ended episodes is in
+    ``info["final_success"]``, ``final_success_at_end``, ``final_steps``, ``final_travel_m``, ``final_error_m``
+    (``(B,)`` arrays, valid where the mask is set) and ``final_failure`` (a list of B, None where not ended or on
+    success).
+    """
 
     def __init__(self, cfg: EnvConfig | str, batch_size: int, seed: int = 0,
-                 scenarios: Optional[Sequence[Scenario]] = None, autoreset: bool = True):
+                 scenarios: Optional[Sequence[Scenario]] = None, autoreset: bool = True, reward: str = "active"):
         self.cfg = load_env_config(cfg) if isinstance(cfg, str) else cfg
         if batch_size < 1:
             raise ValueError(f"batch_size must be >= 1, got {batch_size}")
+        if reward not in REWARD_MODES:
+            raise ValueError(f"reward must be one of {REWARD_MODES}, got {reward!r}")
         self.batch = batch_size
         self.autoreset = autoreset
+        self.reward_mode = reward
         self.obs_size = feature_size(self.cfg.features.n_components)
         self._scenarios = list(scenarios) if scenarios else None
         self._seed(seed)
 
     def _seed(self, seed: int) -> None:
-        self.rng = np.random.default_rng(seed)
+        self.seed = int(seed)
+        self.rng = np.random.default_rng(seed)      # draws scenarios only
         self._next_scenario = 0
-        self.features = BeliefFeatures(self.cfg, self.batch, self.rng)
+        self.row_rngs: List[np.random.Generator] = [np.random.default_rng([self.seed, b]) for b in range(self.batch)]
+        self.features = BeliefFeatures(self.cfg, self.batch, self.row_rngs)
         self.state = init_state(self.cfg, self.batch, self.rng)
 
     # --------------------------------------------------------------------------------------------- episodes
@@ -89,13 +117,19 @@ class BatchSTEEnv:
             self.pos[b] = sc.start_xy_m
             self.source[b] = sc.source_xy_m
             self.plume.set(b, PlumeParams.from_scenarios([sc]))
+            g = episode_rng(self.seed, sc)
+            self.row_rngs[b] = g
+            self.features.rngs[b] = g
+            reset_rows(self.state, np.array([b]), self.cfg, g)
         self.steps[rows] = 0
-        reset_rows(self.state, rows, self.cfg, self.rng)
         self.features.reset(rows)
         z = np.array([self._measure(b) for b in rows])
-        update(self.state, self.pos[rows], z, self.plume, self.cfg.sensor, rows)
-        resample_move(self.state, self.plume, self.cfg, self.rng, rows)
+        self._assimilate(rows, z)
         self.mean[rows], self.cov[rows] = weighted_mean_cov(self.state.theta[rows], self.state.logw[rows])
+
+    def _assimilate(self, rows: np.ndarray, z: np.ndarray) -> None:
+        """Fold the readings ``z`` of ``rows`` into their filters, each row on its own random stream."""
+        assimilate(self.state, self.pos[rows], z, self.plume, self.cfg, [self.row_rngs[b] for b in rows], rows)
 
     def reset(self, seed: Optional[int] = None, scenarios: Optional[Sequence[Scenario]] = None):
         """Start all B episodes. Returns ``(obs (B, F), info)``."""
@@ -125,18 +159,24 @@ class BatchSTEEnv:
         once instead of twice."""
         theta, logw = subsample(self.state.theta[rows], self.state.logw[rows], self.cfg.info.n_particles)
         self._sub_theta[rows], self._sub_logw[rows] = theta, logw
-        if self.cfg.features.n_particles != self.cfg.info.n_particles:
-            theta, logw = self.state.theta[rows], self.state.logw[rows]
-        return self.features(theta, logw, self.pos[rows], rows)
+        if self.cfg.features.n_particles == self.cfg.info.n_particles:
+            fit_theta, fit_logw = theta, logw
+        else:
+            fit_theta, fit_logw = None, None
+        return self.features(self.state.theta[rows], self.state.logw[rows], self.pos[rows], self.plume.take(rows),
+                             rows, fit_theta, fit_logw)
 
     # --------------------------------------------------------------------------------------------- step
     def step_reward_terms(self, new_xy: np.ndarray) -> Dict[str, np.ndarray]:
         """Eq. 19-22 for moving to ``new_xy (B, 2)``, on the current belief (its information subsample)."""
+        trace = self.cov[:, 0, 0] + self.cov[:, 1, 1]
+        if self.reward_mode == "sparse":
+            zero = np.zeros(self.batch)
+            return {"mi": zero, "distance": zero.copy(), "trace_xy": trace, "step_reward": zero.copy()}
         theta, logw = self._sub_theta, self._sub_logw
         c = predict(theta, new_xy[:, None, :], self.plume)
         mi = mutual_information(c, logw, self.cfg.sensor, self.cfg.info)[:, 0]
         d = distance_term(self.mean[:, :2], new_xy)
-        trace = self.cov[:, 0, 0] + self.cov[:, 1, 1]
         return {"mi": mi, "distance": d, "trace_xy": trace,
                 "step_reward": active_perception_reward(mi, trace, d, self.cfg.reward)}
 
@@ -150,32 +190,39 @@ class BatchSTEEnv:
         self.pos[moved] = new[moved]
         if moved.size:
             z = np.array([self._measure(b) for b in moved])
-            update(self.state, self.pos[moved], z, self.plume, cfg.sensor, moved)
-            resample_move(self.state, self.plume, cfg, self.rng, moved)
+            self._assimilate(moved, z)
         self.mean, self.cov = weighted_mean_cov(self.state.theta, self.state.logw)
         self.steps += 1
         std = std_xy(self.cov)
         error = np.linalg.norm(self.mean[:, :2] - self.source, axis=1)
-        converged = (std < cfg.filter.stop_std_m) & ~oob
-        found = converged & (error <= cfg.success_radius_m)
-        terminated = converged | oob
+        conv = converged(self.cov, self.state.n_distinct, cfg) & ~oob
+        found = conv & (error <= cfg.success_radius_m)
+        terminated = conv | oob
         truncated = (self.steps >= cfg.max_steps) & ~terminated
         reward = extrinsic_reward(terms["step_reward"], found, oob, cfg.reward)
         obs = self._observe(np.arange(self.batch))
         done = terminated | truncated
         info: Dict[str, Any] = dict(terms)
-        info.update(std_xy_m=std, error_m=error, converged=converged, out_of_bounds=oob, found=found,
+        info.update(std_xy_m=std, error_m=error, converged=conv, out_of_bounds=oob, found=found,
                     steps=self.steps.copy(), estimate_xyq=self.mean.copy())
         rows = np.nonzero(done)[0]
         info["done_rows"] = rows
         if rows.size:
-            res = [outcome(bool(oob[b]), bool(converged[b]), float(error[b]), cfg.success_radius_m) for b in rows]
-            info["final_success"] = np.array([r[0] for r in res], bool)
-            info["final_failure"] = [r[1] for r in res]
-            info["final_steps"] = self.steps[rows].copy()
-            info["final_travel_m"] = self.steps[rows] * cfg.step_m
-            info["final_error_m"] = error[rows]
-            info["final_obs"] = obs[rows].copy()
+            info["_final_obs"] = done.copy()
+            info["_final_info"] = done.copy()
+            info["final_obs"] = np.where(done[:, None], obs, 0.0).astype(np.float32)
+            success = np.zeros(self.batch, bool)
+            at_end = np.zeros(self.batch, bool)
+            failure: List[Optional[str]] = [None] * self.batch
+            for b in rows:
+                success[b], failure[b] = outcome(bool(oob[b]), bool(conv[b]), float(error[b]), cfg.success_radius_m)
+                at_end[b] = success_at_end(bool(oob[b]), float(error[b]), cfg.success_radius_m)
+            info["final_success"] = success
+            info["final_success_at_end"] = at_end
+            info["final_failure"] = failure
+            info["final_steps"] = np.where(done, self.steps, 0)
+            info["final_travel_m"] = np.where(done, self.steps * cfg.step_m, 0.0)
+            info["final_error_m"] = np.where(done, error, 0.0)
             if self.autoreset:
                 self._start(rows)
                 obs[rows] = self._observe(rows)
@@ -217,5 +264,6 @@ class STEEnv(_EnvBase):  # type: ignore[misc, valid-type]
                if not k.startswith("final_") and k != "done_rows"}
         if info["done_rows"].size:
             one["success"] = bool(info["final_success"][0])
+            one["success_at_end"] = bool(info["final_success_at_end"][0])
             one["failure"] = info["final_failure"][0]
         return obs[0], float(reward[0]), bool(terminated[0]), bool(truncated[0]), one

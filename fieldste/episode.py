@@ -3,9 +3,12 @@ the heading action (eq. 14), the area bounds, and the episode outcome.
 
 Heading convention: radians, counter-clockwise from +x; any real number is accepted and wraps modulo 2 pi.
 Outcome (docs/conventions.md, "Episode end"): an episode ends when the filter converges (terminated), the agent
-would leave the area (terminated, ``out_of_bounds``), or after ``max_steps`` moves (truncated). Success means the
-estimate lies within ``success_radius_m`` of the true source when the episode ends (never after leaving the area);
-a failure is ``out_of_bounds``, ``wrong_estimate`` (ended by convergence, estimate too far) or ``timeout``.
+would leave the area (terminated, ``out_of_bounds``), or after ``max_steps`` moves (truncated). Success is what the
+estimator can declare: the filter converged AND its estimate lies within ``success_radius_m`` of the true source
+(the environment's +10, ``final_success`` and the evaluation's ``success_rate`` all use this rule). A failure is
+``out_of_bounds``, ``wrong_estimate`` (converged, estimate too far) or ``timeout`` (step limit without convergence).
+:func:`success_at_end` is the paper's looser end-of-episode reading (estimate within the radius when the episode
+ends, converged or not), reported as ``success_rate_at_end``.
 """
 
 from __future__ import annotations
@@ -33,9 +36,17 @@ def inside_area(xy: np.ndarray, area_m) -> np.ndarray:
 
 
 def outcome(out_of_bounds: bool, converged: bool, error_m: float, success_radius_m: float):
-    """(success, failure) at the end of an episode; failure is None on success."""
+    """(success, failure) at the end of an episode; failure is None on success. Success = converged and within
+    the radius."""
     if out_of_bounds:
         return False, "out_of_bounds"
+    if not converged:
+        return False, "timeout"
     if error_m <= success_radius_m:
         return True, None
-    return False, "wrong_estimate" if converged else "timeout"
+    return False, "wrong_estimate"
+
+
+def success_at_end(out_of_bounds: bool, error_m: float, success_radius_m: float) -> bool:
+    """The end-of-episode reading: the estimate lies within the radius when the episode ends (converged or not)."""
+    return (not out_of_bounds) and error_m <= success_radius_m

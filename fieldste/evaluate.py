@@ -18,7 +18,7 @@ from typing import Dict, List, Optional, Sequence
 import numpy as np
 
 from fieldste.config import EnvConfig, load_env_config
-from fieldste.episode import FAILURES, inside_area, next_position, outcome
+from fieldste.episode import FAILURES, inside_area, next_position, outcome, success_at_end
 from fieldste.filter import ParticleFilter
 from fieldste.policies import Policy, make_policy
 from fieldste.scenarios import Scenario, generate_scenarios, read_scenarios
@@ -70,6 +70,7 @@ def run_episode(cfg: EnvConfig, scenario: Scenario, policy: Policy, rng: np.rand
     return {
         "scenario": json.loads(scenario.to_json()),
         "success": success,
+        "success_at_end": success_at_end(oob, error, cfg.success_radius_m),
         "failure": failure,
         "converged": converged,
         "steps": steps,
@@ -149,7 +150,8 @@ def summarise(env: str, policy: str, seed: int, results: List[Dict]) -> Dict:
     times = np.array([t for r in results for t in r["decision_ms"]] or [float("nan")])
     detail = []
     for r in results:
-        d = {k: r[k] for k in ("index", "scenario", "success", "failure", "converged", "steps", "travel_m",
+        d = {k: r[k] for k in ("index", "scenario", "success", "success_at_end", "failure", "converged", "steps",
+                               "travel_m",
                                "estimate_xyq", "std_xy_m", "error_m")}
         d["decision_ms_median"] = float(np.median(r["decision_ms"])) if r["decision_ms"] else None
         detail.append(d)
@@ -159,6 +161,7 @@ def summarise(env: str, policy: str, seed: int, results: List[Dict]) -> Dict:
         "episodes": n,
         "seed": seed,
         "success_rate": len(ok) / n if n else 0.0,
+        "success_rate_at_end": sum(r["success_at_end"] for r in results) / n if n else 0.0,
         "mean_travel_distance_m": float(np.mean([r["travel_m"] for r in ok])) if ok else None,
         "mean_steps": float(np.mean([r["steps"] for r in results])) if n else None,
         "failures": {f: sum(r["failure"] == f for r in results) for f in FAILURES},

@@ -9,30 +9,44 @@ previous mixture and run ``em_iterations`` (3).
 The mixture is fitted to a deterministic systematic subsample of ``n_particles`` particles (all with 0), which
 represents the same weighted distribution at a quarter of the cost.
 
-The state vector (docs/conventions.md, "Belief features"): particles are normalised to
-``u = (x_s / W, y_s / H, q_s / q_max)``; components are sorted by weight (descending, ties by mean x) so the state
-does not depend on EM's ordering; per component ``[mean (3), std (3), correlation xy, xq, yq (3), weight (1)]``,
-then the weighted mean of all particles (3, normalised) and the agent position ``(x / W, y / H)`` (2).
-Length ``10 K + 5`` (35 for K = 3).
+The state vector, layout :data:`FEATURE_LAYOUT` (docs/conventions.md, "Belief features"): particles are normalised
+to ``u = (x_s / W, y_s / H, (q_s - q_lo) / (q_hi - q_lo))`` (the prior box maps to the unit cube); per component
+``[mean (3), log-std (3), correlation xy, xq, yq (3), weight (1)]`` with log-std mapped as
+``(log10(std) + 3) / 3`` (std 1e-3 -> 0, 1 -> 1: a cloud of 0.05 m and one of 0.3 m stay far apart); components keep
+their slot within an episode (matched to the previous step's components), sorted by weight only at a cold start;
+then the weighted mean of ALL particles (3, normalised), the agent position ``(x / W, y / H)`` (2) and the wind
+``(V / V_max) (sin chi, -cos chi)`` (2: the direction the plume extends, eq. 1). Length ``10 K + 7`` (37 for K = 3).
 """
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 from typing import Optional
 
 import numpy as np
 
 from fieldste.config import EnvConfig
+from fieldste.filter import row_rngs
 from fieldste.information import subsample
 from fieldste.numerics import logsumexp
 
 _DIM = 3
 _PAIRS = ((0, 1), (0, 2), (1, 2))
 
+FEATURE_LAYOUT = 2
+"""Version of the observation layout. 1: sorted components, std, q / q_max, 10 K + 5 floats. 2: slot-matched
+components, log-std, q over the prior range, all-particle mean, wind; 10 K + 7 floats. Exported models carry it
+(ONNX metadata ``fieldste.feature_layout``) and :class:`fieldste.onnx_policy.OnnxPolicy` refuses another."""
+
+LOG_STD_FLOOR = 1e-3
+"""Normalised std mapped to 0 by the log-std feature ((log10(std) + 3) / 3)."""
+
+_MAX_MATCH_K = 4  # slot matching tries all K! permutations up to this K; beyond it EM's warm-started order is kept
+
 
 def feature_size(n_components: int) -> int:
-    return 10 * n_components + 5
+    return 10 * n_components + 7
 
 
 @dataclass
@@ -45,21 +59,24 @@ class Mixture:
 
 
 def normalise_particles(theta: np.ndarray, cfg: EnvConfig) -> np.ndarray:
+    """Map the prior box onto the unit cube: ``(x / W, y / H, (q - q_lo) / (q_hi - q_lo))``."""
     w, h = cfg.area_m
-    return theta / np.array([w, h, cfg.plume.q_mg_s[1]])
+    q_lo, q_hi = cfg.plume.q_mg_s
+    return (theta - np.array([0.0, 0.0, q_lo])) / np.array([w, h, max(q_hi - q_lo, 1e-12)])
 
 
-def _kmeanspp(u: np.ndarray, w: np.ndarray, k: int, ridge: float, rng: np.random.Generator) -> Mixture:
-    """Weighted k-means++ seeding, batched: ``u (B, N, 3)``, ``w (B, N)``."""
+def _kmeanspp(u: np.ndarray, w: np.ndarray, k: int, ridge: float, rng) -> Mixture:
+    """Weighted k-means++ seeding, batched: ``u (B, N, 3)``, ``w (B, N)``; ``rng`` one Generator or one per row."""
     b, n, _ = u.shape
     rows = np.arange(b)
-    first = np.array([rng.choice(n, p=wi / wi.sum()) for wi in w])
+    rngs = row_rngs(rng, b)
+    first = np.array([g.choice(n, p=wi / wi.sum()) for g, wi in zip(rngs, w)])
     centres = [u[rows, first]]
     d2 = ((u - centres[0][:, None]) ** 2).sum(-1)
     for _ in range(1, k):
         p = w * d2 + 1e-300
         p /= p.sum(axis=1, keepdims=True)
-        nxt = np.array([rng.choice(n, p=pi) for pi in p])
+        nxt = np.array([g.choice(n, p=pi) for g, pi in zip(rngs, p)])
         centres.append(u[rows, nxt])
         d2 = np.minimum(d2, ((u - centres[-1][:, None]) ** 2).sum(-1))
     means = np.stack(centres, axis=1)
@@ -87,9 +104,9 @@ def _log_gauss(ut: np.ndarray, mix: Mixture) -> np.ndarray:
     return -0.5 * (maha + logdet[..., None] + _DIM * np.log(2.0 * np.pi))
 
 
-def em(u: np.ndarray, w: np.ndarray, mix: Mixture, iterations: int, ridge: float,
-       rng: Optional[np.random.Generator] = None) -> Mixture:
-    """Weighted EM on ``u (B, N, 3)`` with weights ``w (B, N)`` (rows sum to one), from ``mix``."""
+def em(u: np.ndarray, w: np.ndarray, mix: Mixture, iterations: int, ridge: float, rng=None) -> Mixture:
+    """Weighted EM on ``u (B, N, 3)`` with weights ``w (B, N)`` (rows sum to one), from ``mix``. ``rng`` (one
+    Generator, one per row, or None for a deterministic re-seed) draws re-seeded components."""
     ut = np.ascontiguousarray(u.transpose(0, 2, 1))                            # (B, 3, N)
     eye = np.eye(_DIM) * ridge
     for _ in range(iterations):
@@ -115,40 +132,72 @@ def em(u: np.ndarray, w: np.ndarray, mix: Mixture, iterations: int, ridge: float
 
 def _reseed(u, w, mix: Mixture, collapsed: np.ndarray, ridge: float, rng) -> None:
     """Move collapsed components onto a particle far from the others (weighted k-means++ style draw)."""
+    rngs = row_rngs(rng, len(u))
     for bi, ki in zip(*np.nonzero(collapsed)):
         d2 = ((u[bi][:, None, :] - mix.means[bi][None]) ** 2).sum(-1).min(axis=1)
         p = w[bi] * d2 + 1e-300
-        j = int(np.argmax(p)) if rng is None else int(rng.choice(len(p), p=p / p.sum()))
+        g = rngs[bi]
+        j = int(np.argmax(p)) if g is None else int(g.choice(len(p), p=p / p.sum()))
         mix.means[bi, ki] = u[bi, j]
         mix.covs[bi, ki] = np.eye(_DIM) * max(ridge, 1e-3)
         mix.weights[bi, ki] = 1e-3
     mix.weights /= mix.weights.sum(axis=1, keepdims=True)
 
 
-def sort_components(mix: Mixture) -> Mixture:
-    """Order components by weight (descending), ties by mean x, so the state is permutation-stable."""
-    key = -mix.weights + 1e-9 * mix.means[..., 0]
-    order = np.argsort(key, axis=1, kind="stable")
+def _reorder(mix: Mixture, order: np.ndarray) -> Mixture:
     return Mixture(np.take_along_axis(mix.weights, order, axis=1),
                    np.take_along_axis(mix.means, order[..., None], axis=1),
                    np.take_along_axis(mix.covs, order[..., None, None], axis=1))
 
 
+def sort_components(mix: Mixture) -> Mixture:
+    """Order components by weight (descending), ties by mean x: the order of a cold start."""
+    key = -mix.weights + 1e-9 * mix.means[..., 0]
+    return _reorder(mix, np.argsort(key, axis=1, kind="stable"))
+
+
+def match_components(mix: Mixture, previous_means: np.ndarray) -> Mixture:
+    """Keep each component in its slot: the permutation of ``mix``'s components (all K! for K <= 4) whose means are
+    closest (sum of squared distances) to ``previous_means (B, K, 3)``, the last step's components."""
+    k = mix.weights.shape[1]
+    if k > _MAX_MATCH_K or k == 1:
+        return mix
+    perms = np.array(list(itertools.permutations(range(k))))               # (P, K)
+    d2 = ((mix.means[:, None, :, :] - previous_means[:, :, None, :]) ** 2).sum(-1)   # (B, K_prev, K_new)
+    cost = d2[:, np.arange(k)[None, :], perms].sum(-1)                     # (B, P)
+    return _reorder(mix, perms[np.argmin(cost, axis=1)])
+
+
+def log_std_feature(std: np.ndarray) -> np.ndarray:
+    """(log10(std) + 3) / 3 of a normalised std, floored at :data:`LOG_STD_FLOOR` (-> 0)."""
+    return (np.log10(np.maximum(std, LOG_STD_FLOOR)) - np.log10(LOG_STD_FLOOR)) / -np.log10(LOG_STD_FLOOR)
+
+
 def mixture_features(mix: Mixture) -> np.ndarray:
-    """Per component [mean (3), std (3), correlations (3), weight (1)] -> ``(B, 10 K)``."""
+    """Per component [mean (3), log-std (3), correlations (3), weight (1)] -> ``(B, 10 K)``."""
     std = np.sqrt(np.maximum(np.diagonal(mix.covs, axis1=-2, axis2=-1), 1e-18))
     corr = np.stack([mix.covs[..., i, j] / (std[..., i] * std[..., j]) for i, j in _PAIRS], axis=-1)
-    per = np.concatenate([mix.means, std, np.clip(corr, -1.0, 1.0), mix.weights[..., None]], axis=-1)
+    per = np.concatenate([mix.means, log_std_feature(std), np.clip(corr, -1.0, 1.0), mix.weights[..., None]],
+                         axis=-1)
     return per.reshape(per.shape[0], -1)
 
 
-class BeliefFeatures:
-    """Stateful, batched feature extractor: keeps each environment's mixture to warm-start the next step."""
+def wind_feature(plume, cfg: EnvConfig) -> np.ndarray:
+    """``(V / V_max) (sin chi, -cos chi)``: where the plume extends (eq. 1), ``(B, 2)``."""
+    v = np.asarray(plume.V_m_s, float) / max(cfg.plume.V_m_s[1], 1e-12)
+    chi = np.asarray(plume.chi_rad, float)
+    return np.stack([v * np.sin(chi), -v * np.cos(chi)], axis=-1)
 
-    def __init__(self, cfg: EnvConfig, batch: int, rng: np.random.Generator):
+
+class BeliefFeatures:
+    """Stateful, batched feature extractor: keeps each environment's mixture to warm-start the next step and to
+    keep its components in their slots. ``rng``: one Generator, or one per row (the batched environment gives each
+    row its own stream)."""
+
+    def __init__(self, cfg: EnvConfig, batch: int, rng):
         self.cfg = cfg
         self.batch = batch
-        self.rng = rng
+        self.rngs = row_rngs(rng, batch)
         self.mix: Optional[Mixture] = None
         self._fresh = np.ones(batch, dtype=bool)
 
@@ -163,15 +212,19 @@ class BeliefFeatures:
         else:
             self._fresh[np.asarray(rows)] = True
 
-    def __call__(self, theta: np.ndarray, logw: np.ndarray, position_xy: np.ndarray,
-                 rows: Optional[np.ndarray] = None) -> np.ndarray:
-        """Features ``(R, 10 K + 5)`` for particles ``theta (R, Np, 3)``, ``logw (R, Np)``, agent ``(R, 2)`` of
-        the environments ``rows`` (all ``batch`` environments by default)."""
+    def __call__(self, theta: np.ndarray, logw: np.ndarray, position_xy: np.ndarray, plume,
+                 rows: Optional[np.ndarray] = None, fit_theta: Optional[np.ndarray] = None,
+                 fit_logw: Optional[np.ndarray] = None) -> np.ndarray:
+        """Features ``(R, 10 K + 7)`` for particles ``theta (R, Np, 3)``, ``logw (R, Np)``, agent ``(R, 2)`` and
+        plume parameters ``plume`` (a :class:`fieldste.filter.PlumeParams` of R rows) of the environments ``rows``
+        (all ``batch`` environments by default). ``fit_theta``/``fit_logw``: the subsample the mixture is fitted to,
+        when the caller already has it (else drawn here)."""
         fc = self.cfg.features
         rows = np.arange(self.batch) if rows is None else np.asarray(rows)
-        theta, logw = subsample(theta, logw, fc.n_particles)
-        u = normalise_particles(theta, self.cfg)
-        w = np.exp(logw)
+        if fit_theta is None:
+            fit_theta, fit_logw = subsample(theta, logw, fc.n_particles)
+        u = normalise_particles(fit_theta, self.cfg)
+        w = np.exp(fit_logw)
         w /= w.sum(axis=1, keepdims=True)
         if self.mix is None:
             k = fc.n_components
@@ -179,15 +232,24 @@ class BeliefFeatures:
                                np.broadcast_to(np.eye(_DIM), (self.batch, k, _DIM, _DIM)).copy())
         cold = self._fresh[rows]
         mix = Mixture(self.mix.weights[rows], self.mix.means[rows], self.mix.covs[rows])
+        previous = mix.means.copy()
+        rngs = [self.rngs[b] for b in rows]
         if cold.any():
             c = np.nonzero(cold)[0]
-            init = em(u[c], w[c], _kmeanspp(u[c], w[c], fc.n_components, fc.ridge, self.rng),
-                      fc.em_iterations_cold - fc.em_iterations, fc.ridge, self.rng)
+            init = em(u[c], w[c], _kmeanspp(u[c], w[c], fc.n_components, fc.ridge, [rngs[i] for i in c]),
+                      fc.em_iterations_cold - fc.em_iterations, fc.ridge, [rngs[i] for i in c])
             mix.weights[c], mix.means[c], mix.covs[c] = init.weights, init.means, init.covs
-        mix = em(u, w, mix, fc.em_iterations, fc.ridge, self.rng)
+        mix = em(u, w, mix, fc.em_iterations, fc.ridge, rngs)
+        ordered = match_components(mix, previous)
+        if cold.any():
+            srt = sort_components(Mixture(mix.weights[cold], mix.means[cold], mix.covs[cold]))
+            ordered.weights[cold], ordered.means[cold], ordered.covs[cold] = srt.weights, srt.means, srt.covs
+        mix = ordered
         self.mix.weights[rows], self.mix.means[rows], self.mix.covs[rows] = mix.weights, mix.means, mix.covs
         self._fresh[rows] = False
-        mean = np.einsum("bn,bni->bi", w, u)
+        wa = np.exp(logw - logsumexp(logw, axis=1, keepdims=True))
+        mean = np.einsum("bn,bni->bi", wa, normalise_particles(theta, self.cfg))
         w_area, h_area = self.cfg.area_m
         pos = np.asarray(position_xy, float) / np.array([w_area, h_area])
-        return np.concatenate([mixture_features(sort_components(mix)), mean, pos], axis=1).astype(np.float32)
+        return np.concatenate([mixture_features(mix), mean, pos, wind_feature(plume, self.cfg)],
+                              axis=1).astype(np.float32)

@@ -4,18 +4,22 @@ State arrays are shaped ``(B, Np, ...)``: ``theta (B, Np, 3)``, normalised log-w
 particle's cumulative log-likelihood of every measurement so far ``loglik (B, Np)``, which makes the full
 log-posterior of a particle free and lets the MCMC move target it (docs/conventions.md, "MCMC move").
 
-- Update (eq. 10-11): ``logw += log p(z | theta)``, renormalised by logsumexp.
-- Resampling: systematic, when N_eff = 1 / sum w^2 (eq. 12) < ``resample_threshold * Np``.
-- Move: after resampling, ``mcmc_steps`` Metropolis-Hastings sweeps with a Gaussian random walk whose covariance is
-  ``mcmc_scale`` (2.38^2 / 3 by default) times the weighted particle covariance, accepted with
-  ``min(1, exp(lpost' - lpost))`` where lpost is the uniform prior plus the likelihood of ALL measurements so far.
-- Estimate: weighted mean and covariance (eq. 21); convergence when sqrt(var_x + var_y) < ``stop_std_m``.
+- Update (eq. 10-11): ``logw += log p(z | theta)``, renormalised by logsumexp; :func:`assimilate` applies it with
+  adaptive tempering, so N_eff (eq. 12) never falls below ``resample_threshold * Np`` in one go.
+- Resampling: systematic, whenever a (partial) update brings N_eff = 1 / sum w^2 to the threshold.
+- Move: after resampling, Metropolis-Hastings sweeps (at least ``mcmc_steps``, then until the accepted moves per
+  particle reach ``mcmc_target_moves``, at most ``mcmc_max_steps``) with a Gaussian random walk whose covariance
+  is ``mcmc_scale`` (2.38^2 / 3) times the weighted particle covariance with a floor per axis, accepted with
+  ``min(1, exp(lpost' - lpost))`` where lpost is the uniform prior plus the likelihood of ALL measurements so far
+  (the newest one at its tempering temperature).
+- Estimate: weighted mean and covariance (eq. 21); convergence when sqrt(var_x + var_y) < ``stop_std_m`` and
+  at least ``min_distinct_frac * Np`` particles are distinct.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Optional, Tuple
+from typing import List, Optional, Tuple
 
 import numpy as np
 
@@ -72,6 +76,7 @@ class FilterState:
     loglik: np.ndarray         # (B, Np)     cumulative log-likelihood of all measurements
     hist: np.ndarray           # (B, T, 3)   measurement x [m], y [m], z [mg/m^3]
     n_meas: np.ndarray         # (B,)        number of measurements so far
+    n_distinct: np.ndarray     # (B,)        distinct particles (counted after each resampling)
 
     @property
     def batch(self) -> int:
@@ -106,6 +111,7 @@ def init_state(cfg: EnvConfig, batch: int, rng: np.random.Generator, history: Op
         loglik=np.zeros((batch, n)),
         hist=np.zeros((batch, t, 3)),
         n_meas=np.zeros(batch, dtype=np.int64),
+        n_distinct=np.full(batch, n, dtype=np.int64),
     )
 
 
@@ -119,6 +125,7 @@ def reset_rows(state: FilterState, rows: np.ndarray, cfg: EnvConfig, rng: np.ran
     state.logw[rows] = -np.log(n)
     state.loglik[rows] = 0.0
     state.n_meas[rows] = 0
+    state.n_distinct[rows] = n
 
 
 def _grow_history(state: FilterState) -> None:
@@ -140,6 +147,10 @@ def update(state: FilterState, xy: np.ndarray, z: np.ndarray, plume: PlumeParams
     logw = state.logw[rows] + ll
     state.logw[rows] = logw - logsumexp(logw, axis=1, keepdims=True)
     state.loglik[rows] += ll
+    _append_history(state, rows, xy, z)
+
+
+def _append_history(state: FilterState, rows: np.ndarray, xy: np.ndarray, z: np.ndarray) -> None:
     if np.any(state.n_meas[rows] >= state.hist.shape[1]):
         _grow_history(state)
     k = state.n_meas[rows]
@@ -154,13 +165,25 @@ def effective_sample_size(logw: np.ndarray) -> np.ndarray:
     return np.exp(-logsumexp(2.0 * logw, axis=-1))
 
 
-def systematic_indices(logw: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """Systematic resampling indices, batched: ``logw (B, Np)`` -> ``(B, Np)`` ancestor indices."""
+def row_rngs(rng, n_rows: int) -> List[np.random.Generator]:
+    """One generator per row: ``rng`` is one Generator (shared by the rows, drawn in row order; or None) or a
+    sequence of ``n_rows`` generators (each row its own stream)."""
+    if rng is None or isinstance(rng, np.random.Generator):
+        return [rng] * n_rows
+    rngs = list(rng)
+    if len(rngs) != n_rows:
+        raise ValueError(f"expected one generator per row ({n_rows}), got {len(rngs)}")
+    return rngs
+
+
+def systematic_indices(logw: np.ndarray, rng) -> np.ndarray:
+    """Systematic resampling indices, batched: ``logw (B, Np)`` -> ``(B, Np)`` ancestor indices. ``rng``: one
+    Generator or one per row."""
     b, n = logw.shape
     cdf = np.cumsum(np.exp(logw), axis=1)
     cdf /= cdf[:, -1:]
     cdf[:, -1] = 1.0
-    u = (rng.random((b, 1)) + np.arange(n)) / n
+    u = (np.array([[g.random()] for g in row_rngs(rng, b)]).reshape(b, 1) + np.arange(n)) / n
     offs = np.arange(b)[:, None]
     flat = np.searchsorted((cdf + offs).ravel(), (u + offs).ravel(), side="right")
     return np.minimum(flat.reshape(b, n) - offs * n, n - 1)
@@ -193,57 +216,201 @@ def history_loglik(theta: np.ndarray, hist: np.ndarray, plume: PlumeParams, sens
     return total
 
 
+def proposal_cholesky(theta: np.ndarray, logw: np.ndarray, cfg: EnvConfig) -> np.ndarray:
+    """Cholesky factor of the random-walk proposal for one environment: ``mcmc_scale`` x the weighted particle
+    covariance, with each axis's variance floored (docs/conventions.md, "MCMC move"): position std at least
+    ``mcmc_min_std_frac * stop_std_m``, q std at least ``mcmc_min_std_frac * stop_std_m / min(W, H)`` of the q range,
+    so a cloud that collapsed below the stop scale can spread again. Falls back to an eigen-decomposition when
+    the matrix is not positive definite (a numerically singular cloud)."""
+    fc = cfg.filter
+    lo, hi = prior_bounds(cfg)
+    _, cov = weighted_mean_cov(theta[None], logw[None])
+    cov = fc.mcmc_scale * cov[0]
+    floor_xy = fc.mcmc_min_std_frac * fc.stop_std_m
+    floor = np.array([floor_xy, floor_xy, floor_xy / min(cfg.area_m) * (hi[2] - lo[2])]) ** 2
+    cov = cov + np.diag(np.maximum(floor - np.diag(cov), 0.0))
+    try:
+        return np.linalg.cholesky(cov)
+    except np.linalg.LinAlgError:
+        vals, vecs = np.linalg.eigh(0.5 * (cov + cov.T))
+        return vecs * np.sqrt(np.maximum(vals, floor.min()))
+
+
 def mcmc_move(state: FilterState, rows: np.ndarray, plume: PlumeParams, cfg: EnvConfig,
-              rng: np.random.Generator) -> np.ndarray:
+              rng, partial_ll: Optional[np.ndarray] = None,
+              partial_temp: Optional[np.ndarray] = None) -> np.ndarray:
     """Metropolis-Hastings move on the FULL posterior for the (just resampled, equally weighted) filters in
-    ``rows``. Returns the acceptance rate per row."""
+    ``rows``. Returns the acceptance rate per row.
+
+    Sweeps: at least ``mcmc_steps``, then more until the accepted moves per particle reach ``mcmc_target_moves``,
+    at most ``mcmc_max_steps``. The target is prior x exp(loglik) where ``state.loglik`` holds every complete
+    measurement; during tempering (:func:`assimilate`) the newest measurement, stored last in the history, enters
+    at temperature ``partial_temp (R,)`` with its per-particle log-likelihood ``partial_ll (R, Np)`` (updated in
+    place for the accepted moves)."""
     lo, hi = prior_bounds(cfg)
     fc = cfg.filter
-    span2 = (hi - lo) ** 2
-    rates = np.zeros(len(rows))
+    moves = np.zeros(len(rows))
+    if fc.mcmc_steps == 0:
+        return moves
+    rngs = row_rngs(rng, len(rows))
     for j, b in enumerate(rows):
+        g = rngs[j]
         theta = state.theta[b]
+        n = len(theta)
         loglik = state.loglik[b]
-        hist = state.hist[b, : state.n_meas[b]]
+        n_hist = int(state.n_meas[b])
         pl = plume.take([b])
-        _, cov = weighted_mean_cov(theta[None], state.logw[b][None])
-        cov = fc.mcmc_scale * cov[0] + np.diag(1e-10 * span2)
-        chol = np.linalg.cholesky(cov)
+        if partial_ll is not None:
+            hist, last = state.hist[b, : n_hist - 1], state.hist[b, n_hist - 1: n_hist]
+            ll_last, temp = partial_ll[j], float(partial_temp[j])
+        else:
+            hist, last, ll_last, temp = state.hist[b, :n_hist], None, None, 0.0
+        chol = proposal_cholesky(theta, state.logw[b], cfg)
         accepted = 0
-        for _ in range(fc.mcmc_steps):
-            prop = theta + rng.standard_normal(theta.shape) @ chol.T
+        sweeps = 0
+        while sweeps < fc.mcmc_max_steps and (sweeps < fc.mcmc_steps or accepted < fc.mcmc_target_moves * n):
+            sweeps += 1
+            prop = theta + g.standard_normal(theta.shape) @ chol.T
             inside = np.all((prop >= lo) & (prop <= hi), axis=1)
-            ll_prop = np.full(len(theta), -np.inf)
+            ll_prop = np.full(n, -np.inf)
+            lp_prop = np.full(n, -np.inf)
             if inside.any():
                 ll_prop[inside] = history_loglik(prop[inside], hist, pl, cfg.sensor)
-            accept = np.log(rng.random(len(theta))) < (ll_prop - loglik)
+                lp_prop[inside] = ll_prop[inside]
+                if last is not None:
+                    ll_last_prop = np.full(n, -np.inf)
+                    ll_last_prop[inside] = history_loglik(prop[inside], last, pl, cfg.sensor)
+                    lp_prop[inside] += temp * ll_last_prop[inside]
+            lp_cur = loglik if last is None else loglik + temp * ll_last
+            accept = np.log(g.random(n)) < (lp_prop - lp_cur)
             theta = np.where(accept[:, None], prop, theta)
             loglik = np.where(accept, ll_prop, loglik)
+            if last is not None:
+                ll_last = np.where(accept, ll_last_prop, ll_last)
             accepted += int(accept.sum())
         state.theta[b] = theta
         state.loglik[b] = loglik
-        rates[j] = accepted / max(1, fc.mcmc_steps * len(theta))
-    return rates
+        if last is not None:
+            partial_ll[j] = ll_last
+        moves[j] = accepted / (sweeps * n)
+    return moves
 
 
-def resample_move(state: FilterState, plume: PlumeParams, cfg: EnvConfig, rng: np.random.Generator,
+def _resample(state: FilterState, rows: np.ndarray, rng,
+              extra: Optional[np.ndarray] = None) -> None:
+    """Systematic resampling of ``rows`` (in place); ``extra (R, Np)`` per-particle values follow their particles."""
+    n = state.n_particles
+    idx = systematic_indices(state.logw[rows], rng)
+    state.theta[rows] = np.take_along_axis(state.theta[rows], idx[..., None], axis=1)
+    state.loglik[rows] = np.take_along_axis(state.loglik[rows], idx, axis=1)
+    state.logw[rows] = -np.log(n)
+    if extra is not None:
+        extra[:] = np.take_along_axis(extra, idx, axis=1)
+
+
+def _count_distinct(state: FilterState, rows: np.ndarray) -> None:
+    for b in rows:
+        state.n_distinct[b] = len(np.unique(state.theta[b, :, 0]))
+
+
+def resample_move(state: FilterState, plume: PlumeParams, cfg: EnvConfig, rng,
                   rows: Optional[np.ndarray] = None) -> np.ndarray:
     """Resample (systematic) and move (MCMC) the filters among ``rows`` whose N_eff has fallen below the
-    threshold. Returns the indices of the environments that were resampled."""
+    threshold. Returns the indices of the environments that were resampled. (Without tempering; :func:`assimilate`
+    is the filter step that keeps N_eff above the threshold.)"""
     if rows is None:
         rows = np.arange(state.batch)
     rows = np.asarray(rows)
     n = state.n_particles
-    need = rows[effective_sample_size(state.logw[rows]) < cfg.filter.resample_threshold * n]
+    mask = effective_sample_size(state.logw[rows]) < cfg.filter.resample_threshold * n
+    need = rows[mask]
     if need.size == 0:
         return need
-    idx = systematic_indices(state.logw[need], rng)
-    state.theta[need] = np.take_along_axis(state.theta[need], idx[..., None], axis=1)
-    state.loglik[need] = np.take_along_axis(state.loglik[need], idx, axis=1)
-    state.logw[need] = -np.log(n)
-    if cfg.filter.mcmc_steps > 0:
-        mcmc_move(state, need, plume, cfg, rng)
+    rngs = [g for g, m in zip(row_rngs(rng, len(rows)), mask) if m]
+    _resample(state, need, rngs)
+    mcmc_move(state, need, plume, cfg, rngs)
+    _count_distinct(state, need)
     return need
+
+
+TEMPER_BISECTIONS = 30
+"""Bisection steps for a tempering increment (its relative precision is 2^-30)."""
+
+
+def temper_increment(logw: np.ndarray, ll: np.ndarray, remaining: np.ndarray, target_n: float) -> np.ndarray:
+    """Adaptive tempering: the largest increment ``d`` in ``(0, remaining]`` per row with
+    N_eff(logw + d ll) >= ``target_n`` (bisection; ``remaining`` itself where that already holds)."""
+    def ess(d):
+        lw = logw + d[:, None] * ll
+        return np.exp(2.0 * logsumexp(lw, axis=-1) - logsumexp(2.0 * lw, axis=-1))
+
+    full = ess(remaining) >= target_n
+    lo = np.zeros_like(remaining)
+    hi = remaining.copy()
+    for _ in range(TEMPER_BISECTIONS):
+        mid = 0.5 * (lo + hi)
+        ok = ess(mid) >= target_n
+        lo = np.where(ok, mid, lo)
+        hi = np.where(ok, hi, mid)
+    return np.where(full, remaining, lo)
+
+
+def assimilate(state: FilterState, xy: np.ndarray, z: np.ndarray, plume: PlumeParams, cfg: EnvConfig,
+               rng, rows: Optional[np.ndarray] = None) -> np.ndarray:
+    """One filter step for measurements ``z (R,)`` at ``xy (R, 2)`` in ``rows``: eq. 10-12 with adaptive
+    tempering (docs/conventions.md, "Tempering"). The new likelihood enters in increments, each the largest that
+    keeps N_eff >= ``resample_threshold * Np``; after each partial increment the filter is resampled and moved
+    (targeting the tempered posterior), so one sharp reading can never collapse the cloud onto a few ancestors.
+    Where the whole reading keeps N_eff above the threshold this is exactly :func:`update` (no resampling).
+    ``rng``: one Generator, or one per row of ``rows`` (each row its own stream). Returns the rows that were
+    resampled at least once."""
+    if rows is None:
+        rows = np.arange(state.batch)
+    rows = np.asarray(rows)
+    rngs = row_rngs(rng, len(rows))
+    fc = cfg.filter
+    if not fc.tempering:
+        update(state, xy, z, plume, cfg.sensor, rows)
+        return resample_move(state, plume, cfg, rngs, rows)
+    n = state.n_particles
+    target = fc.resample_threshold * n
+    c = predict(state.theta[rows], xy, plume.take(rows))
+    ll = log_likelihood(np.asarray(z, float)[:, None], c, cfg.sensor.sigma_env, cfg.sensor.beta,
+                        cfg.sensor.clip_at_zero)
+    _append_history(state, rows, xy, z)
+    remaining = np.ones(len(rows))
+    done_temp = np.zeros(len(rows))
+    resampled = np.zeros(len(rows), bool)
+    active = np.arange(len(rows))
+    for stage in range(fc.max_temper_stages):
+        r = rows[active]
+        logw = state.logw[r]
+        if stage == fc.max_temper_stages - 1:
+            inc = remaining[active]
+        else:
+            inc = temper_increment(logw, ll[active], remaining[active], target)
+        logw = logw + inc[:, None] * ll[active]
+        state.logw[r] = logw - logsumexp(logw, axis=1, keepdims=True)
+        remaining[active] -= inc
+        done_temp[active] += inc
+        finished = remaining[active] <= 0.0
+        need = effective_sample_size(state.logw[r]) < target * (1.0 - 1e-9) if stage == fc.max_temper_stages - 1 \
+            else ~finished
+        if need.any():
+            a = active[need]
+            sub = ll[a]
+            ga = [rngs[i] for i in a]
+            _resample(state, rows[a], ga, sub)
+            mcmc_move(state, rows[a], plume, cfg, ga, partial_ll=sub, partial_temp=done_temp[a])
+            ll[a] = sub
+            resampled[a] = True
+        active = active[~finished]
+        if active.size == 0:
+            break
+    state.loglik[rows] += ll
+    done = rows[resampled]
+    _count_distinct(state, done)
+    return done
 
 
 @dataclass(frozen=True)
@@ -262,6 +429,13 @@ class Estimate:
 def std_xy(cov: np.ndarray) -> np.ndarray:
     """The stopping statistic: sqrt(var_x + var_y) of the weighted particle positions, metres."""
     return np.sqrt(np.maximum(cov[..., 0, 0] + cov[..., 1, 1], 0.0))
+
+
+def converged(cov: np.ndarray, n_distinct: np.ndarray, cfg: EnvConfig) -> np.ndarray:
+    """The stop rule (docs/conventions.md, "Stopping rule"): std_xy < ``stop_std_m`` AND at least
+    ``min_distinct_frac * Np`` distinct particles, so a cloud impoverished onto a few copies never "converges"."""
+    fc = cfg.filter
+    return (std_xy(cov) < fc.stop_std_m) & (np.asarray(n_distinct) >= fc.min_distinct_frac * fc.n_particles)
 
 
 class ParticleFilter:
@@ -299,8 +473,8 @@ class ParticleFilter:
 
     def update(self, x_m: float, y_m: float, z: float) -> Estimate:
         """Fold in one measurement, resample + move if needed, and return the new estimate."""
-        update(self.state, np.array([[x_m, y_m]], float), np.array([z], float), self.plume, self.cfg.sensor)
-        if resample_move(self.state, self.plume, self.cfg, self.rng).size:
+        if assimilate(self.state, np.array([[x_m, y_m]], float), np.array([z], float), self.plume, self.cfg,
+                      self.rng).size:
             self.n_resamples += 1
         self._est = None
         return self.estimate()
@@ -315,4 +489,4 @@ class ParticleFilter:
 
     @property
     def converged(self) -> bool:
-        return self.estimate().std_xy_m < self.cfg.filter.stop_std_m
+        return bool(converged(np.array(self.estimate().cov)[None], self.state.n_distinct, self.cfg)[0])

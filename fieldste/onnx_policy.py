@@ -4,8 +4,9 @@ interface.
 The model takes input ``obs``: float32 ``[N, F]`` with ``F = fieldste.features.feature_size(K)`` (the belief
 features of eq. 13, K = ``cfg.features.n_components``), and its first output is either ``[N, 1]`` (heading in
 radians, counter-clockwise from +x) or ``[N, 2]`` (a direction vector ``(dx, dy)``; heading = atan2(dy, dx)).
-The model is checked at construction: a missing file, a file onnxruntime cannot load, no ``obs`` input, a
-wrong feature size or dtype, or an output of another shape raise :class:`PolicyModelError` naming the file and
+The model is checked at construction: a missing file, a file onnxruntime cannot load, a missing or different
+feature layout version (metadata ``fieldste.feature_layout``), no ``obs`` input, a wrong feature size or dtype, or an
+output of another shape raise :class:`PolicyModelError` naming the file and
 the expected versus actual value, so a mission fails at start-up, not at its first step.
 """
 
@@ -19,10 +20,12 @@ from typing import Optional, Sequence
 import numpy as np
 
 from fieldste.config import EnvConfig
-from fieldste.features import BeliefFeatures, feature_size
+from fieldste.features import FEATURE_LAYOUT, BeliefFeatures, feature_size
 from fieldste.filter import ParticleFilter
 
 INPUT_NAME = "obs"
+LAYOUT_KEY = "fieldste.feature_layout"
+"""ONNX metadata key holding the :data:`fieldste.features.FEATURE_LAYOUT` a model was built for."""
 
 
 class PolicyModelError(ValueError):
@@ -59,6 +62,17 @@ class OnnxPolicy:
         except Exception as exc:  # onnxruntime raises its own exception types for a bad file
             raise PolicyModelError(f"{path}: not a loadable ONNX model ({type(exc).__name__}: "
                                    f"{str(exc).strip()[:200]})") from None
+        meta = dict(self.session.get_modelmeta().custom_metadata_map or {})
+        self.metadata = meta
+        layout = meta.get(LAYOUT_KEY)
+        if layout is None:
+            raise PolicyModelError(f"{path}: the model does not say which feature layout it was built for (no "
+                                   f"{LAYOUT_KEY!r} metadata); this fieldste computes layout {FEATURE_LAYOUT}. "
+                                   f"Export it with `fieldste export`.")
+        if str(layout) != str(FEATURE_LAYOUT):
+            raise PolicyModelError(f"{path}: built for feature layout {layout}, but this fieldste computes feature "
+                                   f"layout {FEATURE_LAYOUT} (docs/conventions.md, 'Belief features'); retrain or "
+                                   f"export the model for layout {FEATURE_LAYOUT}")
         inputs = {i.name: i for i in self.session.get_inputs()}
         if INPUT_NAME not in inputs:
             raise PolicyModelError(f"{path}: expected an input named {INPUT_NAME!r}, the model has "
@@ -98,7 +112,7 @@ class OnnxPolicy:
 
     def observation(self, pf: ParticleFilter, position_xy: Sequence[float]) -> np.ndarray:
         """The ``[1, F]`` float32 observation (eq. 13) from the filter's particles and the position."""
-        return self.features(pf.state.theta, pf.state.logw, np.asarray(position_xy, float)[None, :])
+        return self.features(pf.state.theta, pf.state.logw, np.asarray(position_xy, float)[None, :], pf.plume)
 
     def act(self, pf: ParticleFilter, position_xy: Sequence[float]) -> float:
         obs = self.observation(pf, position_xy)

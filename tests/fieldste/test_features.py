@@ -5,9 +5,25 @@ import pytest
 from sklearn.mixture import GaussianMixture
 
 from fieldste.config import load_env_config
-from fieldste.features import BeliefFeatures, Mixture, em, feature_size, sort_components
+from fieldste.features import (
+    FEATURE_LAYOUT,
+    BeliefFeatures,
+    Mixture,
+    em,
+    feature_size,
+    log_std_feature,
+    match_components,
+    normalise_particles,
+    sort_components,
+)
+from fieldste.filter import PlumeParams
 
 CFG = load_env_config("env1")
+PLUME = PlumeParams(np.array([1000.0]), np.array([5.0]), np.array([2.5]), np.array([np.pi / 2]))
+
+
+def _uniform(n):
+    return np.full((1, n), -np.log(n))
 
 
 def _blobs(rng, n=600):
@@ -17,16 +33,70 @@ def _blobs(rng, n=600):
     return theta, lab
 
 
-def test_feature_vector_has_ten_per_component_plus_mean_and_position():
-    assert feature_size(3) == 35
+def test_feature_vector_has_ten_per_component_plus_mean_position_and_wind():
+    assert feature_size(3) == 37 and FEATURE_LAYOUT == 2
     rng = np.random.default_rng(0)
     theta, _ = _blobs(rng)
-    f = BeliefFeatures(CFG, 1, rng)(theta[None], np.full((1, len(theta)), -np.log(len(theta))),
-                                    np.array([[30.0, 15.0]]))
-    assert f.shape == (1, 35) and f.dtype == np.float32
-    np.testing.assert_allclose(f[0, -2:], [0.5, 0.25])
+    f = BeliefFeatures(CFG, 1, rng)(theta[None], _uniform(len(theta)), np.array([[30.0, 15.0]]), PLUME)
+    assert f.shape == (1, 37) and f.dtype == np.float32
+    np.testing.assert_allclose(f[0, -4:-2], [0.5, 0.25])
+    # the plume extends along (sin chi, -cos chi) = +x at chi = 90 deg, scaled by V / V_max = 0.5
+    np.testing.assert_allclose(f[0, -2:], [0.5, 0.0], atol=1e-7)
     weights = f[0, 9:30:10]
-    assert np.all(np.diff(weights) <= 1e-7) and weights.sum() == pytest.approx(1.0, abs=1e-5)
+    assert np.all(np.diff(weights) <= 1e-7) and weights.sum() == pytest.approx(1.0, abs=1e-5)  # cold: sorted
+
+
+def test_q_is_normalised_over_the_prior_range():
+    u = normalise_particles(np.array([[0.0, 60.0, 500.0], [30.0, 0.0, 3000.0]]), CFG)
+    np.testing.assert_allclose(u, [[0.0, 1.0, 0.0], [0.5, 0.0, 1.0]])
+
+
+def test_the_mean_feature_uses_all_particles_not_the_subsample():
+    rng = np.random.default_rng(8)
+    theta = rng.uniform([0, 0, 500], [60, 60, 3000], (2000, 3))
+    logw = np.log(rng.dirichlet(np.ones(2000)))[None]
+    f = BeliefFeatures(CFG, 1, rng)(theta[None], logw, np.array([[0.0, 0.0]]), PLUME)
+    exact = np.exp(logw[0]) @ normalise_particles(theta, CFG)
+    np.testing.assert_allclose(f[0, 30:33], exact, rtol=1e-6)
+
+
+def test_a_small_cloud_and_a_smaller_one_look_different():
+    """The end game: position spreads of 0.3 m and 0.05 m are far apart in the state (ridge 1e-6, log-std)."""
+    rng = np.random.default_rng(9)
+    feats = []
+    for s in (0.3, 0.05):
+        theta = np.array([30.0, 20.0, 1500.0]) + rng.normal(0, 1, (2000, 3)) * np.array([s, s, 50.0])
+        feats.append(BeliefFeatures(CFG, 1, rng)(theta[None], _uniform(2000), np.array([[30.0, 19.0]]), PLUME))
+    a, b = feats
+    # the log-std of x and y of the main component: log10(6) / 3 = 0.26 apart for one Gaussian (under the old
+    # ridge of 1e-4 the two differed by about 0.001)
+    assert np.abs(a[0, 3:5] - b[0, 3:5]).min() > 0.15
+    assert np.all(b[0, 3:5] > 0.01)                          # 0.05 m is above the ridge's floor
+    assert log_std_feature(np.array([1e-3, 1e-2, 1.0])).tolist() == pytest.approx([0.0, 1 / 3, 1.0])
+
+
+def test_components_keep_their_slots_when_their_weights_cross():
+    prev = np.array([[[0.2, 0.2, 0.5], [0.8, 0.8, 0.5], [0.5, 0.1, 0.5]]])
+    # EM came back in another order, and the weights have crossed: sorting would relabel, matching does not
+    mix = Mixture(np.array([[0.45, 0.15, 0.40]]), prev[:, [1, 2, 0]] + 0.01,
+                  np.broadcast_to(np.eye(3) * 1e-3, (1, 3, 3, 3)).copy())
+    m = match_components(mix, prev)
+    np.testing.assert_allclose(m.means, prev + 0.01)
+    np.testing.assert_allclose(m.weights, [[0.40, 0.45, 0.15]])
+
+
+def test_slots_are_stable_along_a_trajectory_where_sorting_would_relabel():
+    rng = np.random.default_rng(12)
+    centres = np.array([[10.0, 10.0, 1000.0], [40.0, 40.0, 2000.0], [10.0, 50.0, 2500.0]])
+    fx = BeliefFeatures(CFG, 1, rng)
+    slots = []
+    for t in range(6):   # mass moves from blob 0 to blob 1
+        p = np.array([0.5 - 0.07 * t, 0.2 + 0.07 * t, 0.3])
+        lab = rng.choice(3, 2000, p=p)
+        theta = centres[lab] + rng.normal(0, 1, (2000, 3)) * np.array([1.5, 1.5, 60.0])
+        f = fx(theta[None], _uniform(2000), np.array([[0.0, 0.0]]), PLUME)
+        slots.append(np.round(f[0, 0:30:10] * 60))          # the x of each slot's mean
+    assert all((s == slots[0]).all() for s in slots)          # no slot changed its blob
 
 
 def test_components_are_sorted_so_the_state_does_not_depend_on_em_order():
@@ -75,9 +145,42 @@ def test_warm_start_tracks_a_moving_belief_and_reset_restarts_cold():
     theta, _ = _blobs(rng)
     logw = np.full((1, len(theta)), -np.log(len(theta)))
     fx = BeliefFeatures(CFG, 1, rng)
-    f1 = fx(theta[None], logw, np.array([[0.0, 0.0]]))
-    f2 = fx((theta + np.array([1.0, 0, 0]))[None], logw, np.array([[0.0, 0.0]]))
+    f1 = fx(theta[None], logw, np.array([[0.0, 0.0]]), PLUME)
+    kept = Mixture(fx.mix.weights.copy(), fx.mix.means.copy(), fx.mix.covs.copy())
+    moved = theta + np.array([1.0, 0, 0])
+    f2 = fx(moved[None], logw, np.array([[0.0, 0.0]]), PLUME)
     # means shift by 1 m / 60 m in x, everything else about the same
     np.testing.assert_allclose(f2[0, 0:30:10], f1[0, 0:30:10] + 1 / 60, atol=2e-3)
+    # and the warm start was used: exactly em_iterations from the kept mixture (a cold start would differ)
+    from fieldste.information import subsample
+    sub, sub_logw = subsample(moved[None], logw, CFG.features.n_particles)
+    warm = em(normalise_particles(sub, CFG), np.exp(sub_logw), kept, CFG.features.em_iterations, CFG.features.ridge)
+    np.testing.assert_allclose(np.sort(fx.mix.means[0, :, 0]), np.sort(warm.means[0, :, 0]), rtol=1e-9)
     fx.reset()
     assert fx._fresh.all()
+
+
+@pytest.mark.filterwarnings("ignore::sklearn.exceptions.ConvergenceWarning")
+def test_em_covariances_match_scikit_learn_ridge_included():
+    rng = np.random.default_rng(13)
+    theta, _ = _blobs(rng, 500)
+    u = theta / np.array([60, 60, 3000.0])
+    means0 = u[rng.choice(len(u), 3, replace=False)]
+    covs0 = np.broadcast_to(np.cov(u.T) / 3, (3, 3, 3)).copy()
+    ours = em(u[None], np.full((1, len(u)), 1 / len(u)),
+              Mixture(np.full((1, 3), 1 / 3), means0[None].copy(), covs0[None].copy()), 30, 1e-4)
+    sk = GaussianMixture(3, covariance_type="full", reg_covar=1e-4, max_iter=30, tol=0.0,
+                         weights_init=np.full(3, 1 / 3), means_init=means0,
+                         precisions_init=np.linalg.inv(covs0)).fit(u)
+    o, k = np.argsort(ours.means[0, :, 0]), np.argsort(sk.means_[:, 0])
+    np.testing.assert_allclose(ours.covs[0][o], sk.covariances_[k], atol=1e-6)
+
+
+def test_a_collapsed_component_is_reseeded_on_the_particles():
+    rng = np.random.default_rng(14)
+    u = np.concatenate([rng.normal(0.2, 0.01, (300, 3)), rng.normal(0.8, 0.01, (300, 3))])
+    far = Mixture(np.array([[0.5, 0.5 - 1e-6, 1e-6]]), np.array([[[0.2] * 3, [0.8] * 3, [5.0] * 3]]),
+                  np.broadcast_to(np.eye(3) * 1e-4, (1, 3, 3, 3)).copy())
+    out = em(u[None], np.full((1, 600), 1 / 600), far, 1, 1e-6, rng)
+    assert np.all(out.means[0, 2] < 1.5)            # moved from (5, 5, 5) onto the data
+    assert out.weights.sum() == pytest.approx(1.0)

@@ -133,3 +133,150 @@ def test_filter_converges_near_the_source_with_informative_measurements():
         est = pf.update(x, y, zi)
     assert np.hypot(est.mean_xyq[0] - 30.0, est.mean_xyq[1] - 25.0) < 1.0
     assert est.std_xy_m < 1.0
+
+
+# ------------------------------------------------------------------ a sharp reading never collapses the cloud
+def _one_reading_filters(n, seed=123):
+    """``n`` fresh env1 filters, each given one reading 0.2-3 m from the source (the near-field case)."""
+    from fieldste.scenarios import sample_scenario
+    rng = np.random.default_rng(seed)
+    for i in range(n):
+        sc = sample_scenario(CFG, rng)
+        r, a = rng.uniform(0.2, 3.0), rng.uniform(0, 2 * np.pi)
+        x = float(np.clip(sc.source_xy_m[0] + r * np.cos(a), 0, 60))
+        y = float(np.clip(sc.source_xy_m[1] + r * np.sin(a), 0, 60))
+        z = float(sample_measurement(sc.concentration(x, y), CFG.sensor.sigma_env, CFG.sensor.beta, rng))
+        pf = ParticleFilter.for_scenario(CFG, sc, np.random.default_rng(i))
+        pf.update(x, y, z)
+        yield pf, sc
+
+
+def test_one_near_field_reading_almost_never_converges_and_never_on_a_wrong_estimate():
+    converged = wrong = 0
+    n = 300
+    for pf, sc in _one_reading_filters(n):
+        if pf.converged:
+            converged += 1
+            e = pf.estimate()
+            wrong += np.hypot(e.mean_xyq[0] - sc.source_xy_m[0], e.mean_xyq[1] - sc.source_xy_m[1]) > 1.0
+    assert converged <= 0.01 * n and wrong == 0
+
+
+def test_a_sharp_reading_is_tempered_so_n_eff_never_drops_below_the_threshold():
+    from fieldste.filter import assimilate
+    for pf, _ in _one_reading_filters(20, seed=7):
+        # after the step N_eff is at least the threshold, and the cloud keeps many distinct particles
+        assert effective_sample_size(pf.state.logw)[0] >= CFG.filter.resample_threshold * pf.state.n_particles - 1e-6
+        assert len(np.unique(pf.particles[:, 0])) > 0.3 * pf.state.n_particles
+    # without tempering the same kind of reading leaves a handful of ancestors
+    cfg = dataclasses.replace(CFG, filter=dataclasses.replace(CFG.filter, tempering=False, mcmc_steps=0))
+    rng = np.random.default_rng(0)
+    st = init_state(cfg, 1, rng)
+    plume = PlumeParams.from_scenarios([SC])
+    z = float(SC.concentration(30.5, 25.0))
+    assimilate(st, np.array([[30.5, 25.0]]), np.array([z]), plume, cfg, rng)
+    assert len(np.unique(st.theta[0, :, 0])) < 0.05 * st.n_particles
+
+
+def test_tempered_filter_matches_the_exact_posterior_after_a_sequence_of_readings():
+    """The whole filter step (tempering, resampling, moves) against an importance-sampling reference."""
+    rng = np.random.default_rng(11)
+    pos, z = _measurements(8, rng, radius=6.0)
+    hist = np.column_stack([pos, z])
+    plume = PlumeParams.from_scenarios([SC])
+    pf = ParticleFilter.for_scenario(CFG, SC, rng)
+    for (x, y), zi in zip(pos, z):
+        est = pf.update(x, y, zi)
+    # the prior is uniform, so a uniform reference over a box holding all the posterior mass is exact: the box is
+    # the filter's particle extent widened by its own size on each side (and the reference checks its edges)
+    p_lo, p_hi = pf.particles.min(axis=0), pf.particles.max(axis=0)
+    lo = np.maximum(p_lo - (p_hi - p_lo), [0.0, 0.0, 500.0])
+    hi = np.minimum(p_hi + (p_hi - p_lo), [60.0, 60.0, 3000.0])
+    ref = lo + (hi - lo) * rng.random((600_000, 3))
+    ll = np.concatenate([history_loglik(ref[i:i + 50_000], hist, plume, CFG.sensor)
+                         for i in range(0, len(ref), 50_000)])
+    w = np.exp(ll - ll.max())
+    w /= w.sum()
+    assert 1.0 / np.sum(w ** 2) > 2000                      # the reference itself is accurate (mean to 0.02 std)
+    inner = np.all((ref > np.maximum(p_lo - 0.5 * (p_hi - p_lo), [0.0, 0.0, 500.0]))
+                   & (ref < np.minimum(p_hi + 0.5 * (p_hi - p_lo), [60.0, 60.0, 3000.0])), axis=1)
+    assert w[inner].sum() > 0.999                           # and holds the whole posterior
+    ref_mean = w @ ref[:, :2]
+    ref_std = np.sqrt(w @ (ref[:, :2] - ref_mean) ** 2)
+    assert np.linalg.norm(np.array(est.xy) - ref_mean) < 0.2 * ref_std.mean()
+    np.testing.assert_allclose(np.sqrt(np.diag(np.array(est.cov))[:2]), ref_std, rtol=0.2)
+
+
+def test_a_cloud_of_copies_does_not_converge_however_small_its_spread():
+    from fieldste.filter import converged
+    cov = np.zeros((1, 3, 3))
+    assert not converged(cov, np.array([5]), CFG)[0]
+    assert converged(cov, np.array([CFG.filter.n_particles]), CFG)[0]
+    assert not converged(np.diag([0.01, 0.01, 1.0])[None], np.array([CFG.filter.n_particles]), CFG)[0]  # 0.141 m
+
+
+def test_proposal_has_a_floor_and_survives_a_singular_cloud():
+    from fieldste.filter import proposal_cholesky
+    n = CFG.filter.n_particles
+    line = np.column_stack([np.linspace(10, 20, n), np.linspace(10, 20, n), np.full(n, 1000.0)])  # rank one
+    chol = proposal_cholesky(line, np.full(n, -np.log(n)), CFG)
+    assert np.all(np.isfinite(chol))
+    same = np.tile([[30.0, 25.0, 1500.0]], (n, 1))
+    chol = proposal_cholesky(same, np.full(n, -np.log(n)), CFG)
+    std = np.sqrt(np.diag(chol @ chol.T))
+    floor = CFG.filter.mcmc_min_std_frac * CFG.filter.stop_std_m
+    np.testing.assert_allclose(std[:2], floor)
+    assert std[2] > 0
+
+
+def test_adaptive_sweeps_reach_one_accepted_move_per_particle():
+    rng = np.random.default_rng(2)
+    pos, z = _measurements(6, rng)
+    pf = ParticleFilter.for_scenario(CFG, SC, rng)
+    for (x, y), zi in zip(pos, z):
+        pf.update(x, y, zi)
+    def moved_fraction(cfg):
+        st = dataclasses.replace(pf.state, theta=pf.state.theta.copy(), loglik=pf.state.loglik.copy())
+        rate = mcmc_move(st, np.array([0]), pf.plume, cfg, np.random.default_rng(0))
+        assert 0.02 < rate[0] < 0.9
+        return np.any(st.theta[0] != pf.state.theta[0], axis=1).mean(), rate[0]
+
+    one_sweep = dataclasses.replace(CFG, filter=dataclasses.replace(CFG.filter, mcmc_max_steps=1))
+    single, rate1 = moved_fraction(one_sweep)
+    adaptive, _ = moved_fraction(CFG)
+    assert single == pytest.approx(rate1, abs=1e-12)
+    # sweeps continue until the accepted moves reach one per particle: many more particles have moved
+    assert adaptive > 0.4 and adaptive > 1.5 * single
+
+
+def test_resample_counter_counts_each_resampled_reading_once():
+    from fieldste.filter import assimilate
+    rng = np.random.default_rng(1)
+    pos, z = _measurements(25, rng, radius=4.0)
+    pf = ParticleFilter.for_scenario(CFG, SC, np.random.default_rng(9))
+    twin_rng = np.random.default_rng(9)
+    twin = init_state(CFG, 1, twin_rng)
+    resampled = 0
+    for (x, y), zi in zip(pos, z):
+        pf.update(x, y, zi)
+        resampled += int(assimilate(twin, np.array([[x, y]]), np.array([zi]), pf.plume, CFG, twin_rng).size > 0)
+        assert pf.n_resamples == resampled
+    assert 0 < resampled < len(z)
+    np.testing.assert_array_equal(twin.theta, pf.state.theta)
+
+
+def test_reset_rows_restarts_a_filter_from_the_prior():
+    from fieldste.filter import reset_rows
+    rng = np.random.default_rng(3)
+    st = init_state(CFG, 2, rng)
+    plume = PlumeParams.from_scenarios([SC, SC])
+    update(st, np.array([[30.0, 24.0], [29.0, 25.0]]), np.array([3.0, 4.0]), plume, CFG.sensor)
+    other = st.theta[1].copy()
+    old = st.theta[0].copy()
+    reset_rows(st, np.array([0]), CFG, rng)
+    assert st.n_meas.tolist() == [0, 1]
+    assert np.all(st.logw[0] == -np.log(st.n_particles)) and np.all(st.loglik[0] == 0.0)
+    assert not np.any(st.theta[0] == old)                   # a fresh prior draw
+    np.testing.assert_array_equal(st.theta[1], other)       # other rows untouched
+    lo, hi = np.array([0, 0, 500.0]), np.array([60, 60, 3000.0])
+    assert np.all((st.theta[0] >= lo) & (st.theta[0] <= hi))

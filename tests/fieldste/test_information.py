@@ -90,3 +90,35 @@ def test_subsample_is_deterministic_and_follows_the_weights():
     np.testing.assert_array_equal(t1, t2)
     assert t1.shape == (2, 100, 3) and np.allclose(l1, -np.log(100))
     assert set(map(tuple, t1[0])) <= set(map(tuple, theta[0, :10]))
+
+
+def test_subsample_of_a_batch_equals_each_row_alone():
+    rng = np.random.default_rng(5)
+    theta = rng.random((3, 300, 3))
+    logw = np.log(rng.dirichlet(np.ones(300), size=3))
+    t, lw = subsample(theta, logw, 50)
+    for b in range(3):
+        tb, lwb = subsample(theta[b:b + 1], logw[b:b + 1], 50)
+        np.testing.assert_array_equal(t[b], tb[0])
+        np.testing.assert_array_equal(lw[b], lwb[0])
+    assert len(np.unique(t[2, :, 0])) > 10          # no row collapses onto one particle
+    for m in (0, 300, 500):                          # "all particles"
+        t_all, lw_all = subsample(theta, logw, m)
+        assert t_all is theta and lw_all is logw
+
+
+def test_bin_edges_reach_the_weighted_high_quantile_and_start_at_the_documented_low_edge():
+    from fieldste.information import _weighted_quantile
+    rng = np.random.default_rng(6)
+    c, logw = _belief(rng)
+    w = np.exp(logw)
+    q = _weighted_quantile(c.max(axis=1), w, CFG.info.high_quantile)
+    for b in range(c.shape[0]):
+        order = np.argsort(c.max(axis=1)[b])
+        cw = np.cumsum(w[b][order])
+        assert cw[np.searchsorted(c.max(axis=1)[b][order], q[b])] >= CFG.info.high_quantile - 1e-9
+    e = bin_edges(c, logw, CFG.sensor, CFG.info)
+    assert np.all(e[:, -1] >= q) and np.all(np.diff(e, axis=1) > 0)
+    np.testing.assert_allclose(e[:, 0], -CFG.info.z_sigmas * CFG.sensor.sigma_env)
+    clip = dataclasses.replace(CFG.sensor, clip_at_zero=True)
+    np.testing.assert_allclose(bin_edges(c, logw, clip, CFG.info)[:, 0], 0.0, atol=1e-12)

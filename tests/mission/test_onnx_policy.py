@@ -14,9 +14,9 @@ onnx = pytest.importorskip("onnx")
 from onnx import TensorProto, helper  # noqa: E402
 
 from fieldste.config import load_env_config  # noqa: E402
-from fieldste.features import feature_size  # noqa: E402
+from fieldste.features import FEATURE_LAYOUT, feature_size  # noqa: E402
 from fieldste.filter import ParticleFilter  # noqa: E402
-from fieldste.onnx_policy import OnnxPolicy, PolicyModelError  # noqa: E402
+from fieldste.onnx_policy import LAYOUT_KEY, OnnxPolicy, PolicyModelError  # noqa: E402
 from fieldste.policies import POLICIES, make_policy  # noqa: E402
 from fieldste.scenarios import generate_scenarios  # noqa: E402
 
@@ -24,7 +24,15 @@ ENV = load_env_config("lab")
 F = feature_size(ENV.features.n_components)
 
 
-def linear_model(path: Path, n_in: int, n_out: int, weight: np.ndarray, bias: np.ndarray) -> Path:
+def with_layout(model, layout=FEATURE_LAYOUT):
+    """Record the feature layout the way `fieldste export` does (None: no metadata)."""
+    if layout is not None:
+        helper.set_model_props(model, {LAYOUT_KEY: str(layout)})
+    return model
+
+
+def linear_model(path: Path, n_in: int, n_out: int, weight: np.ndarray, bias: np.ndarray,
+                 layout=FEATURE_LAYOUT) -> Path:
     """out = obs @ W + b, input 'obs' float32 [N, n_in], output float32 [N, n_out]."""
     w = helper.make_tensor("W", TensorProto.FLOAT, [n_in, n_out], weight.astype(np.float32).ravel().tolist())
     b = helper.make_tensor("b", TensorProto.FLOAT, [n_out], bias.astype(np.float32).ravel().tolist())
@@ -32,7 +40,7 @@ def linear_model(path: Path, n_in: int, n_out: int, weight: np.ndarray, bias: np
         [helper.make_node("MatMul", ["obs", "W"], ["mm"]), helper.make_node("Add", ["mm", "b"], ["out"])],
         "policy", [helper.make_tensor_value_info("obs", TensorProto.FLOAT, ["N", n_in])],
         [helper.make_tensor_value_info("out", TensorProto.FLOAT, ["N", n_out])], initializer=[w, b])
-    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 13)])
+    model = with_layout(helper.make_model(graph, opset_imports=[helper.make_opsetid("", 13)]), layout)
     model.ir_version = 8
     onnx.checker.check_model(model)
     onnx.save(model, str(path))
@@ -58,9 +66,10 @@ def test_a_direction_vector_model_loads_and_acts(tmp_path):
 
 
 def test_a_heading_model_reads_the_belief_features(tmp_path):
-    # heading = 2 * (agent x / W), the feature before last: the output depends on the observation
+    # heading = 2 * (agent x / W), the position's first feature (before the wind's two): the output depends on
+    # the observation
     w = np.zeros((F, 1))
-    w[F - 2, 0] = 2.0
+    w[F - 4, 0] = 2.0
     pol = OnnxPolicy(linear_model(tmp_path / "h.onnx", F, 1, w, np.zeros(1)), ENV)
     assert pol.output_kind == "heading"
     pf = a_filter()
@@ -101,6 +110,15 @@ def test_a_corrupt_model_fails_at_construction_naming_the_file(tmp_path):
         OnnxPolicy(bad, ENV)
 
 
+def test_a_model_for_another_feature_layout_is_refused_naming_both(tmp_path):
+    p = linear_model(tmp_path / "old.onnx", F, 2, np.zeros((F, 2)), np.ones(2), layout=1)
+    with pytest.raises(PolicyModelError, match=rf"old.onnx: built for feature layout 1, .* layout {FEATURE_LAYOUT}"):
+        OnnxPolicy(p, ENV)
+    p = linear_model(tmp_path / "bare.onnx", F, 2, np.zeros((F, 2)), np.ones(2), layout=None)
+    with pytest.raises(PolicyModelError, match=r"bare.onnx: the model does not say which feature layout"):
+        OnnxPolicy(p, ENV)
+
+
 def test_a_model_of_the_wrong_input_size_fails_with_expected_and_actual(tmp_path):
     p = linear_model(tmp_path / "small.onnx", 10, 2, np.zeros((10, 2)), np.zeros(2))
     with pytest.raises(PolicyModelError, match=rf"small.onnx: input 'obs' has 10 features, expected {F}"):
@@ -112,7 +130,7 @@ def test_a_model_with_another_input_name_or_output_shape_is_refused(tmp_path):
     graph = helper.make_graph([helper.make_node("MatMul", ["x", "W"], ["out"])], "g",
                               [helper.make_tensor_value_info("x", TensorProto.FLOAT, ["N", F])],
                               [helper.make_tensor_value_info("out", TensorProto.FLOAT, ["N", 3])], initializer=[w])
-    m = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 13)])
+    m = with_layout(helper.make_model(graph, opset_imports=[helper.make_opsetid("", 13)]))
     m.ir_version = 8
     onnx.save(m, str(tmp_path / "x.onnx"))
     with pytest.raises(PolicyModelError, match=r"expected an input named 'obs', the model has \['x'\]"):
