@@ -195,6 +195,8 @@ class FilterConfig:
                                          doc="sweep until the accepted moves per particle reach this")
     mcmc_scale: float = rng_field(2.38**2 / 3.0, lo=1e-6, hi=100.0,
                                   doc="proposal covariance = scale * weighted particle covariance")
+    mcmc_target_rate: float = rng_field(0.25, lo=0.01, hi=0.99,
+                                        doc="acceptance rate the adaptive proposal scale steers toward")
     mcmc_min_std_frac: float = rng_field(0.25, lo=0.0, hi=100.0,
                                          doc="proposal std floor per position axis, as a fraction of stop_std_m")
     tempering: bool = True

@@ -12,8 +12,8 @@ moves, measures, and the filter updates; convergence (std_xy < stop_std_m with e
 it, with +10 when the estimate is within the success radius (eq. 23): the one success rule of fieldste.episode.
 ``terminated`` = converged or out of bounds; ``truncated`` = step limit.
 
-Observation: the belief features of :mod:`fieldste.features` (``10 K + 7`` floats, layout ``FEATURE_LAYOUT``). Action: ``Box(-pi, pi, (1,))``;
-any value is accepted and wraps modulo 2 pi.
+Observation: the belief features of :mod:`fieldste.features` (``10 K + 7`` floats, layout ``FEATURE_LAYOUT``).
+Action: ``Box(-pi, pi, (1,))``; any value is accepted and wraps modulo 2 pi.
 """
 
 from __future__ import annotations

@@ -77,6 +77,7 @@ class FilterState:
     hist: np.ndarray           # (B, T, 3)   measurement x [m], y [m], z [mg/m^3]
     n_meas: np.ndarray         # (B,)        number of measurements so far
     n_distinct: np.ndarray     # (B,)        distinct particles (counted after each resampling)
+    mcmc_adapt: np.ndarray     # (B,)        adaptive factor on the MCMC proposal scale (1 at an episode start)
 
     @property
     def batch(self) -> int:
@@ -112,6 +113,7 @@ def init_state(cfg: EnvConfig, batch: int, rng: np.random.Generator, history: Op
         hist=np.zeros((batch, t, 3)),
         n_meas=np.zeros(batch, dtype=np.int64),
         n_distinct=np.full(batch, n, dtype=np.int64),
+        mcmc_adapt=np.ones(batch),
     )
 
 
@@ -126,6 +128,7 @@ def reset_rows(state: FilterState, rows: np.ndarray, cfg: EnvConfig, rng: np.ran
     state.loglik[rows] = 0.0
     state.n_meas[rows] = 0
     state.n_distinct[rows] = n
+    state.mcmc_adapt[rows] = 1.0
 
 
 def _grow_history(state: FilterState) -> None:
@@ -236,6 +239,46 @@ def proposal_cholesky(theta: np.ndarray, logw: np.ndarray, cfg: EnvConfig) -> np
         return vecs * np.sqrt(np.maximum(vals, floor.min()))
 
 
+def max_loglik_term(sensor: SensorConfig) -> float:
+    """An upper bound on any single log p(z | theta) (eq. 7): -log sigma_env - log sqrt(2 pi), since sigma_T >=
+    sigma_env; a censored zero reading (clipping sensor) is a probability, at most 1 (log 0)."""
+    top = -np.log(sensor.sigma_env) - 0.5 * np.log(2.0 * np.pi)
+    return max(top, 0.0) if sensor.clip_at_zero else top
+
+
+def _proposal_loglik(prop: np.ndarray, hist: np.ndarray, pl: PlumeParams, sensor: SensorConfig,
+                     threshold: np.ndarray, last: Optional[np.ndarray], temp: float):
+    """Log-likelihoods of the proposals ``prop (N, 3)`` with exact early rejection.
+
+    Returns ``(ll_hist, ll_last, alive)``: the log-likelihood of ``hist`` (and of the tempered measurement
+    ``last``, if any) for the proposals still ``alive``, i.e. those whose target value ``ll_hist + temp * ll_last``
+    can still exceed ``threshold (N,)``. Measurements are added newest first in blocks; after each block a proposal
+    whose partial sum plus the largest value the remaining terms could take (:func:`max_loglik_term`) is below its
+    threshold is rejected without evaluating the rest. The decision is the same as with the full sum."""
+    n = len(prop)
+    top = max_loglik_term(sensor)
+    alive = np.arange(n)
+    total = np.zeros(n)
+    ll_last = np.zeros(n)
+    if last is not None:
+        ll_last = history_loglik(prop, last, pl, sensor)
+        total += temp * ll_last
+    t = len(hist)
+    done = 0
+    for end in range(t, 0, -HISTORY_BLOCK):
+        if alive.size == 0:
+            break
+        start = max(0, end - HISTORY_BLOCK)
+        total[alive] += history_loglik(prop[alive], hist[start:end], pl, sensor)
+        done += end - start
+        keep = total[alive] + (t - done) * top >= threshold[alive]
+        alive = alive[keep]
+    mask = np.zeros(n, bool)
+    mask[alive] = True
+    ll_hist = total - temp * ll_last
+    return ll_hist, ll_last, mask
+
+
 def mcmc_move(state: FilterState, rows: np.ndarray, plume: PlumeParams, cfg: EnvConfig,
               rng, partial_ll: Optional[np.ndarray] = None,
               partial_temp: Optional[np.ndarray] = None) -> np.ndarray:
@@ -243,10 +286,12 @@ def mcmc_move(state: FilterState, rows: np.ndarray, plume: PlumeParams, cfg: Env
     ``rows``. Returns the acceptance rate per row.
 
     Sweeps: at least ``mcmc_steps``, then more until the accepted moves per particle reach ``mcmc_target_moves``,
-    at most ``mcmc_max_steps``. The target is prior x exp(loglik) where ``state.loglik`` holds every complete
-    measurement; during tempering (:func:`assimilate`) the newest measurement, stored last in the history, enters
-    at temperature ``partial_temp (R,)`` with its per-particle log-likelihood ``partial_ll (R, Np)`` (updated in
-    place for the accepted moves)."""
+    at most ``mcmc_max_steps``. Each row keeps an adaptive factor on its proposal scale (``state.mcmc_adapt``),
+    nudged after every sweep toward an acceptance rate of ``mcmc_target_rate``. The target is prior x exp(loglik)
+    where ``state.loglik`` holds every complete measurement; during tempering (:func:`assimilate`) the newest
+    measurement, stored last in the history, enters at temperature ``partial_temp (R,)`` with its per-particle
+    log-likelihood ``partial_ll (R, Np)`` (updated in place for the accepted moves). Proposals are rejected as soon
+    as their partial likelihood cannot reach the acceptance threshold (exact: see :func:`_proposal_loglik`)."""
     lo, hi = prior_bounds(cfg)
     fc = cfg.filter
     moves = np.zeros(len(rows))
@@ -264,36 +309,47 @@ def mcmc_move(state: FilterState, rows: np.ndarray, plume: PlumeParams, cfg: Env
             hist, last = state.hist[b, : n_hist - 1], state.hist[b, n_hist - 1: n_hist]
             ll_last, temp = partial_ll[j], float(partial_temp[j])
         else:
-            hist, last, ll_last, temp = state.hist[b, :n_hist], None, None, 0.0
-        chol = proposal_cholesky(theta, state.logw[b], cfg)
+            hist, last, ll_last, temp = state.hist[b, :n_hist], None, np.zeros(n), 0.0
+        chol0 = proposal_cholesky(theta, state.logw[b], cfg)
         accepted = 0
         sweeps = 0
         while sweeps < fc.mcmc_max_steps and (sweeps < fc.mcmc_steps or accepted < fc.mcmc_target_moves * n):
             sweeps += 1
-            prop = theta + g.standard_normal(theta.shape) @ chol.T
-            inside = np.all((prop >= lo) & (prop <= hi), axis=1)
-            ll_prop = np.full(n, -np.inf)
-            lp_prop = np.full(n, -np.inf)
-            if inside.any():
-                ll_prop[inside] = history_loglik(prop[inside], hist, pl, cfg.sensor)
-                lp_prop[inside] = ll_prop[inside]
+            scale = float(state.mcmc_adapt[b])
+            prop = theta + g.standard_normal(theta.shape) @ (chol0.T * np.sqrt(scale))
+            inside = ((prop[:, 0] >= lo[0]) & (prop[:, 0] <= hi[0]) & (prop[:, 1] >= lo[1]) & (prop[:, 1] <= hi[1])
+                      & (prop[:, 2] >= lo[2]) & (prop[:, 2] <= hi[2]))
+            lp_cur = loglik + temp * ll_last
+            threshold = np.log(g.random(n)) + lp_cur
+            accept = np.zeros(n, bool)
+            idx = np.nonzero(inside)[0]
+            if idx.size:
+                ll_h, ll_l, alive = _proposal_loglik(prop[idx], hist, pl, cfg.sensor, threshold[idx], last, temp)
+                ok = alive & (ll_h + temp * ll_l > threshold[idx])
+                acc = idx[ok]
+                accept[acc] = True
+                theta = theta.copy()
+                theta[acc] = prop[acc]
+                loglik = loglik.copy()
+                loglik[acc] = ll_h[ok]
                 if last is not None:
-                    ll_last_prop = np.full(n, -np.inf)
-                    ll_last_prop[inside] = history_loglik(prop[inside], last, pl, cfg.sensor)
-                    lp_prop[inside] += temp * ll_last_prop[inside]
-            lp_cur = loglik if last is None else loglik + temp * ll_last
-            accept = np.log(g.random(n)) < (lp_prop - lp_cur)
-            theta = np.where(accept[:, None], prop, theta)
-            loglik = np.where(accept, ll_prop, loglik)
-            if last is not None:
-                ll_last = np.where(accept, ll_last_prop, ll_last)
-            accepted += int(accept.sum())
+                    ll_last = ll_last.copy()
+                    ll_last[acc] = ll_l[ok]
+            n_acc = int(accept.sum())
+            accepted += n_acc
+            rate = n_acc / n
+            state.mcmc_adapt[b] = float(np.clip(scale * np.exp(2.0 * (rate - fc.mcmc_target_rate)),
+                                                ADAPT_RANGE[0], ADAPT_RANGE[1]))
         state.theta[b] = theta
         state.loglik[b] = loglik
         if last is not None:
             partial_ll[j] = ll_last
         moves[j] = accepted / (sweeps * n)
     return moves
+
+
+ADAPT_RANGE = (0.1, 4.0)
+"""Bounds on a row's adaptive proposal-scale factor (times ``mcmc_scale`` x the particle covariance)."""
 
 
 def _resample(state: FilterState, rows: np.ndarray, rng,
@@ -333,26 +389,28 @@ def resample_move(state: FilterState, plume: PlumeParams, cfg: EnvConfig, rng,
     return need
 
 
-TEMPER_BISECTIONS = 30
-"""Bisection steps for a tempering increment (its relative precision is 2^-30)."""
+TEMPER_BISECTIONS = 16
+"""Bisection steps for a tempering increment, on its logarithm over :data:`TEMPER_SPAN_LOG2` octaves below the
+remaining temperature (relative precision about 0.1 %; the increment found never overshoots the N_eff target)."""
+TEMPER_SPAN_LOG2 = 60.0
 
 
 def temper_increment(logw: np.ndarray, ll: np.ndarray, remaining: np.ndarray, target_n: float) -> np.ndarray:
     """Adaptive tempering: the largest increment ``d`` in ``(0, remaining]`` per row with
-    N_eff(logw + d ll) >= ``target_n`` (bisection; ``remaining`` itself where that already holds)."""
+    N_eff(logw + d ll) >= ``target_n`` (bisection on log d; ``remaining`` itself where that already holds)."""
     def ess(d):
         lw = logw + d[:, None] * ll
         return np.exp(2.0 * logsumexp(lw, axis=-1) - logsumexp(2.0 * lw, axis=-1))
 
     full = ess(remaining) >= target_n
-    lo = np.zeros_like(remaining)
-    hi = remaining.copy()
+    lo = np.full_like(remaining, -TEMPER_SPAN_LOG2)   # log2(d / remaining)
+    hi = np.zeros_like(remaining)
     for _ in range(TEMPER_BISECTIONS):
         mid = 0.5 * (lo + hi)
-        ok = ess(mid) >= target_n
+        ok = ess(remaining * np.exp2(mid)) >= target_n
         lo = np.where(ok, mid, lo)
         hi = np.where(ok, hi, mid)
-    return np.where(full, remaining, lo)
+    return np.where(full, remaining, remaining * np.exp2(lo))
 
 
 def assimilate(state: FilterState, xy: np.ndarray, z: np.ndarray, plume: PlumeParams, cfg: EnvConfig,

@@ -192,7 +192,7 @@ def test_tempered_filter_matches_the_exact_posterior_after_a_sequence_of_reading
     p_lo, p_hi = pf.particles.min(axis=0), pf.particles.max(axis=0)
     lo = np.maximum(p_lo - (p_hi - p_lo), [0.0, 0.0, 500.0])
     hi = np.minimum(p_hi + (p_hi - p_lo), [60.0, 60.0, 3000.0])
-    ref = lo + (hi - lo) * rng.random((600_000, 3))
+    ref = lo + (hi - lo) * rng.random((1_000_000, 3))
     ll = np.concatenate([history_loglik(ref[i:i + 50_000], hist, plume, CFG.sensor)
                          for i in range(0, len(ref), 50_000)])
     w = np.exp(ll - ll.max())
