@@ -98,9 +98,16 @@ def _monitor_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--duration", type=float, default=None, metavar="S",
                    help="seconds to collect (--once: default 2) or to run the live view (default: until Ctrl-C)")
     p.add_argument("--interval", type=float, default=1.0, metavar="S", help="live view refresh period")
+    p.add_argument("--foxglove", action="store_true", help="serve the telemetry to Foxglove over its WebSocket "
+                   "protocol instead of the dashboard (needs the viz extra; layout deploy/foxglove-layout.json)")
+    p.add_argument("--port", type=int, default=8765, help="--foxglove: WebSocket port (default 8765)")
+    p.add_argument("--host", default="127.0.0.1", help="--foxglove: address to serve on (default 127.0.0.1)")
 
 
 def _monitor_run(args: argparse.Namespace) -> int:
+    if args.foxglove:
+        from mission.foxglove import run_cli
+        return run_cli(args)
     from mission.monitor import run
     return run(args)
 
@@ -181,9 +188,15 @@ command("mission", "run (or --resume, or --check) a mission from a config")((_mi
 def _replay_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("log", help="a mission log (mission.jsonl)")
     p.add_argument("--tol", type=float, default=1e-9, help="relative tolerance of the comparison")
+    p.add_argument("--mcap", default=None, metavar="FILE", help="instead, convert the log into an MCAP file with "
+                   "the Foxglove live view's channels (needs the viz extra)")
+    p.add_argument("--force", action="store_true", help="--mcap: overwrite an existing FILE")
 
 
 def _replay_run(args: argparse.Namespace) -> int:
+    if args.mcap:
+        from mission.mcap_export import run_cli as mcap_cli
+        return mcap_cli(args)
     from mission.replay import run_cli
     return run_cli(args)
 
