@@ -77,7 +77,7 @@ class ChannelSpec:
 CHANNELS: Tuple[ChannelSpec, ...] = (
     ChannelSpec("area", "foxglove.SceneUpdate", "protobuf", "each phase and health message",
                 "search-area outline, 1 m grid, and a label with the robot's phase, step and health"),
-    ChannelSpec("pose", "foxglove.PoseInFrame", "protobuf", "each pose message (about 1 Hz and on each move)",
+    ChannelSpec("pose", "foxglove.PoseInFrame", "protobuf", "each pose message (moved 5 cm, or 10 s passed)",
                 "the robot pose (x, y, yaw as a quaternion)"),
     ChannelSpec("trajectory", "foxglove.PosesInFrame", "protobuf", "each pose message",
                 f"every pose so far (closer than {MIN_STEP_M} m to the last one skipped; last {MAX_TRAJECTORY})"),
@@ -96,7 +96,7 @@ CHANNELS: Tuple[ChannelSpec, ...] = (
     ChannelSpec("decision", "fieldste.Decision", "json", "each decision",
                 "step, heading_rad, heading_deg, compute_ms, policy, adjusted"),
     ChannelSpec("phase", "fieldste.Phase", "json", "each phase message", "phase, step, reason"),
-    ChannelSpec("health", "fieldste.Health", "json", "each health message (1 Hz and on changes)",
+    ChannelSpec("health", "fieldste.Health", "json", "each health message (every 5 s and on changes)",
                 "level, level_index (0 none .. 4 estop), conditions, drivers"),
 )
 CHANNEL_NAMES = tuple(c.name for c in CHANNELS)
@@ -745,14 +745,27 @@ def layout_json(robot_ids: Sequence[str] = LAYOUT_ROBOTS) -> str:
     return json.dumps(build_layout(robot_ids), indent=1, sort_keys=True) + "\n"
 
 
+def render_channel_table(robot_id: str = "<robot_id>") -> str:
+    """The markdown table of :data:`CHANNELS` (docs/foxglove.md carries it)."""
+    rows = ["| topic | schema | encoding | frame | sent | what |", "|---|---|---|---|---|---|"]
+    for c in CHANNELS:
+        frame = f"`{FRAME_ID}`" if c.encoding == "protobuf" and c.schema != "foxglove.Log" else "-"
+        rows.append(f"| `/{robot_id}/{c.name}` | `{c.schema}` | {c.encoding} | {frame} | {c.rate} | {c.what} |")
+    return "\n".join(rows) + "\n"
+
+
 def _main(argv: Optional[List[str]] = None) -> int:
-    """``python -m mission.foxglove layout [ROBOT ...] > deploy/foxglove-layout.json``."""
+    """``python -m mission.foxglove layout [ROBOT ...] > deploy/foxglove-layout.json`` or
+    ``python -m mission.foxglove channels`` (the markdown table of docs/foxglove.md)."""
     argv = list(sys.argv[1:] if argv is None else argv)
-    if not argv or argv[0] != "layout":
-        print("usage: python -m mission.foxglove layout [ROBOT_ID ...]", file=sys.stderr)
-        return 2
-    sys.stdout.write(layout_json(argv[1:] or LAYOUT_ROBOTS))
-    return 0
+    if argv and argv[0] == "layout":
+        sys.stdout.write(layout_json(argv[1:] or LAYOUT_ROBOTS))
+        return 0
+    if argv == ["channels"]:
+        sys.stdout.write(render_channel_table())
+        return 0
+    print("usage: python -m mission.foxglove layout [ROBOT_ID ...] | channels", file=sys.stderr)
+    return 2
 
 
 if __name__ == "__main__":

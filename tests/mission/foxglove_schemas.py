@@ -65,3 +65,10 @@ def decoder_for(schema_name: str, schema_encoding: str, schema_data: bytes) -> C
     if schema_encoding == "jsonschema":
         return json_decoder(json.loads(schema_data.decode("utf-8")))
     raise ValueError(f"unexpected schema encoding {schema_encoding!r}")
+
+
+def warm_foxglove_runtime(fg) -> None:
+    """Start and stop one server: the foxglove-sdk's runtime opens a process-wide socket pair the first time a
+    server starts and keeps it for the life of the process, which the per-test port-leak guard would otherwise
+    blame on the first test that starts one. Call it from a module-scoped fixture (before the guard looks)."""
+    fg.start_server(host="127.0.0.1", port=0, context=fg.Context()).stop()

@@ -24,7 +24,7 @@ from mission.foxglove import CHANNELS, FRAME_ID, FoxgloveBridge, topic_for  # no
 from mission.log import LOG_NAME, MissionLog, read_log  # noqa: E402
 from mission.runner import MissionRunner, build_rig  # noqa: E402
 from mission.telemetry import Telemetry  # noqa: E402
-from tests.mission.foxglove_schemas import decoder_for  # noqa: E402
+from tests.mission.foxglove_schemas import decoder_for, warm_foxglove_runtime  # noqa: E402
 from tests.waiting import wait_until  # noqa: E402
 
 SUBPROTOCOL = "foxglove.sdk.v1"     # what the foxglove-sdk server speaks (successor of foxglove.websocket.v1)
@@ -89,6 +89,8 @@ async def _session(port, tel, run_mission):
 
 @pytest.fixture(scope="module")
 def live_run(tmp_path_factory):
+    import foxglove
+    warm_foxglove_runtime(foxglove)
     tmp = tmp_path_factory.mktemp("foxglove_live")
     robot_cfg, monitor_cfg = loopback_pair(free_tcp_port())
     cfg = override(default_mission_config(), {"seed": 10, "robot_id": ROBOT, "max_steps": 6})
