@@ -19,6 +19,7 @@ import yaml
 
 from drivers.motion import MoveLimits
 from drivers.zenoh_pose import ZenohPoseConfig
+from mission.ros2_out import Ros2OutConfig
 from drivers.zenoh_session import ZenohSessionConfig
 from fieldste.config import ConfigError, EnvConfig, from_dict, load_env_config, read_yaml, rng_field, to_dict
 from fieldste.units import co2_mg_m3_per_ppm
@@ -232,6 +233,7 @@ class MissionConfig:
     motion: MoveLimits = field(default_factory=MoveLimits)
     failsafe: FailsafeConfig = field(default_factory=FailsafeConfig)
     telemetry: TelemetryConfig = field(default_factory=TelemetryConfig)
+    ros2_out: Ros2OutConfig = field(default_factory=Ros2OutConfig)   # estimate + path for RViz 2 (ros2_out.py)
     log: LogConfig = field(default_factory=LogConfig)
 
     def validate(self, path: str) -> None:

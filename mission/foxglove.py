@@ -32,6 +32,7 @@ from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
+from mission.ros2_out import weighted_cov_xy
 from mission.telemetry import (
     ALIVE,
     LEVELS,
@@ -209,17 +210,6 @@ def belief_weights(points_xyq: Sequence[Sequence[float]]) -> Tuple[np.ndarray, n
         return pts, np.zeros(0)
     uniq, counts = np.unique(pts, axis=0, return_counts=True)
     return uniq, counts / counts.sum()
-
-
-def weighted_cov_xy(points_xy: Any, weights: Any) -> np.ndarray:
-    """The weighted 2x2 covariance of points (weights need not be normalised)."""
-    p = np.asarray(points_xy, float).reshape(-1, 2)
-    w = np.asarray(weights, float).reshape(-1)
-    if p.shape[0] == 0 or not w.sum() > 0:
-        return np.zeros((2, 2))
-    w = w / w.sum()
-    d = p - w @ p
-    return (d * w[:, None]).T @ d
 
 
 def estimate_cov_xy(msg: EstimateMsg) -> np.ndarray:

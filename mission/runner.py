@@ -858,13 +858,24 @@ def _probe_base(base, cfg: MissionConfig) -> str:
 
 
 def open_telemetry(cfg: MissionConfig, clock: Clock):
-    """The mission's :class:`mission.telemetry.Telemetry`, or None when disabled."""
+    """The mission's :class:`mission.telemetry.Telemetry`, its :class:`mission.ros2_out.Ros2Out`, both in a
+    :class:`mission.ros2_out.TelemetryTee`, or None when both are disabled."""
     tc = cfg.telemetry
-    if not tc.enabled:
-        return None
-    from mission.telemetry import Telemetry
-    return Telemetry(tc.session, cfg.robot_id, commands_enabled=tc.remote_commands, command_key=tc.command_key,
-                     clock=clock, acl_file=tc.acl_file)
+    tel = None
+    if tc.enabled:
+        from mission.telemetry import Telemetry
+        tel = Telemetry(tc.session, cfg.robot_id, commands_enabled=tc.remote_commands,
+                        command_key=tc.command_key, clock=clock, acl_file=tc.acl_file)
+    if cfg.ros2_out.enabled:       # estimate and path for RViz 2 through zenoh-bridge-ros2dds
+        from mission.ros2_out import TelemetryTee, open_ros2_out
+        try:
+            ros = open_ros2_out(cfg)
+        except BaseException:
+            if tel is not None:
+                tel.close()
+            raise
+        tel = ros if tel is None else TelemetryTee(tel, ros)
+    return tel
 
 
 def science_from_header(cfg: MissionConfig, header: Dict[str, Any]) -> MissionConfig:
