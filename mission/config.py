@@ -19,10 +19,10 @@ import yaml
 
 from drivers.motion import MoveLimits
 from drivers.zenoh_pose import ZenohPoseConfig
-from mission.ros2_out import Ros2OutConfig
 from drivers.zenoh_session import ZenohSessionConfig
 from fieldste.config import ConfigError, EnvConfig, from_dict, load_env_config, read_yaml, rng_field, to_dict
 from fieldste.units import co2_mg_m3_per_ppm
+from mission.ros2_out import Ros2OutConfig
 
 DEFAULT_CONFIG_PATH = Path(__file__).resolve().parent / "default_config.yaml"
 POLICY_NAMES = ("infotaxis", "entrotaxis", "onnx")
