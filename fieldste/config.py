@@ -165,21 +165,55 @@ class PlumeRanges:
     D_m2_s: Tuple[float, float] = rng_field(lo=1e-4, doc="diffusivity, m^2/s")
     V_m_s: Tuple[float, float] = rng_field(lo=0.0, hi=50.0, doc="mean wind speed, m/s")
     chi_deg: Tuple[float, float] = rng_field(lo=0.0, hi=360.0, doc="wind direction, deg")
+    source_margin_m: float = rng_field(0.0, lo=0.0, doc="sources are drawn at least this far inside the area, m")
+    min_start_distance_m: float = rng_field(0.0, lo=0.0,
+                                            doc="starts closer than this to the source are redrawn, m")
 
     def validate(self, path: str) -> None:
         for f in dataclasses.fields(self):
-            _check_interval(getattr(self, f.name), f"{path}.{f.name}" if path else f.name)
+            if isinstance(getattr(self, f.name), tuple):
+                _check_interval(getattr(self, f.name), f"{path}.{f.name}" if path else f.name)
         if self.q_mg_s[0] <= 0.0:
             raise ConfigError(f"{path}.q_mg_s: low must be > 0, got {self.q_mg_s[0]}")
 
 
 @dataclass(frozen=True)
 class SensorConfig:
-    """Gaussian sensor model (eq. 3-8)."""
+    """Sensor model (eq. 3-8; ``model: park_truncated`` is Park et al. 2022's generator, docs/conventions.md)."""
 
     sigma_env: float = rng_field(lo=1e-6, doc="environmental noise std, mg/m^3 (Table I's sigma_env)")
     beta: float = rng_field(lo=0.0, hi=10.0, doc="multiplicative sensor noise level (eq. 6)")
     clip_at_zero: bool = False
+    model: str = field(default="gaussian", metadata={"choices": ("gaussian", "park_truncated"),
+                                                     "doc": "gaussian: eq. 3-8; park_truncated: C' = max(C - "
+                                                            "truth_offset, 0), truncated redraws (docs)"})
+    truth_offset: float = rng_field(0.0, lo=0.0, doc="park_truncated: the truth is max(C - this, 0), mg/m^3")
+
+    def validate(self, path: str) -> None:
+        pre = path + "." if path else ""
+        if self.model != "park_truncated" and self.truth_offset != 0.0:
+            raise ConfigError(f"{pre}truth_offset: only the park_truncated model has a truth offset, got "
+                              f"{self.truth_offset} with model {self.model!r}")
+        if self.model == "park_truncated" and self.clip_at_zero:
+            raise ConfigError(f"{pre}clip_at_zero: the park_truncated model never reads below zero; leave it false")
+        if self.model == "park_truncated" and self.beta <= 0.0:
+            raise ConfigError(f"{pre}beta: the park_truncated model needs beta > 0, got {self.beta}")
+
+
+@dataclass(frozen=True)
+class WindNoiseConfig:
+    """The wind the agent measures: the mean wind plus uniform noise, redrawn at every reading (Park et al.
+    2022: +-5 deg, +-0.1 m/s). Zero (the default) measures the mean wind exactly."""
+
+    angle_deg: float = rng_field(0.0, lo=0.0, hi=180.0, doc="half-width of the uniform angle error, deg")
+    speed_m_s: float = rng_field(0.0, lo=0.0, hi=50.0, doc="half-width of the uniform speed error, m/s")
+
+    @property
+    def enabled(self) -> bool:
+        return self.angle_deg > 0.0 or self.speed_m_s > 0.0
+
+
+STOP_RULES = ("xy_std", "park_normalised")
 
 
 @dataclass(frozen=True)
@@ -204,8 +238,20 @@ class FilterConfig:
     stop_std_m: float = rng_field(0.1, lo=1e-6, doc="converged when sqrt(var_x + var_y) < this (m)")
     min_distinct_frac: float = rng_field(0.1, lo=0.0, hi=1.0,
                                          doc="convergence also needs this fraction of distinct particles")
+    stop_rule: str = field(default="xy_std", metadata={
+        "choices": STOP_RULES,
+        "doc": "xy_std: sqrt(var_x + var_y) < stop_std_m; park_normalised: sqrt(var_x / W^2 + var_y / H^2 + "
+               "var_q / Q^2) < stop_normalised (W, H, Q: the prior box widths)"})
+    stop_normalised: float = rng_field(0.05, lo=1e-9, hi=10.0, doc="park_normalised threshold (dimensionless)")
+    prior_q_mg_s: Optional[Tuple[float, float]] = rng_field(
+        None, lo=0.0, doc="q prior [low, high], mg/s; default (null): the scenario range plume.q_mg_s")
 
     def validate(self, path: str) -> None:
+        if self.prior_q_mg_s is not None:
+            _check_interval(self.prior_q_mg_s, f"{path + '.' if path else ''}prior_q_mg_s")
+            if self.prior_q_mg_s[1] <= self.prior_q_mg_s[0]:
+                raise ConfigError(f"{path + '.' if path else ''}prior_q_mg_s: high must be > low, got "
+                                  f"{list(self.prior_q_mg_s)}")
         if self.mcmc_max_steps < self.mcmc_steps:
             raise ConfigError(f"{path + '.' if path else ''}mcmc_max_steps: must be >= mcmc_steps "
                               f"({self.mcmc_steps}), got {self.mcmc_max_steps}")
@@ -258,8 +304,17 @@ class EnvConfig:
     info: InfoConfig = field(default_factory=InfoConfig)
     features: FeatureConfig = field(default_factory=FeatureConfig)
     reward: RewardConfig = field(default_factory=RewardConfig)
+    wind_noise: WindNoiseConfig = field(default_factory=WindNoiseConfig)
 
     def validate(self, path: str) -> None:
+        pre = path + "." if path else ""
+        w, h = self.area_m
+        if 2.0 * self.plume.source_margin_m >= min(w, h):
+            raise ConfigError(f"{pre}plume.source_margin_m: {self.plume.source_margin_m} leaves no room for a "
+                              f"source in the {w} m x {h} m area")
+        if self.plume.min_start_distance_m >= math.hypot(w, h) / 2.0:
+            raise ConfigError(f"{pre}plume.min_start_distance_m: {self.plume.min_start_distance_m} must be below "
+                              f"half the area's diagonal ({math.hypot(w, h) / 2.0:.1f} m)")
         if self.features.em_iterations_cold < self.features.em_iterations:
             raise ConfigError(f"{path + '.' if path else ''}features.em_iterations_cold: must be >= em_iterations "
                               f"({self.features.em_iterations}), got {self.features.em_iterations_cold}")
@@ -267,12 +322,12 @@ class EnvConfig:
             raise ConfigError(f"{path + '.' if path else ''}step_m: {self.step_m} must be smaller than the area")
 
 
-ENV_NAMES = ("env1", "env2", "lab")
+ENV_NAMES = ("env1", "env2", "lab", "park2022", "park2022_low_noise")
 CONFIG_DIR = Path(__file__).resolve().parent / "configs"
 
 
 def load_env_config(name_or_path: str) -> EnvConfig:
-    """Load a named embedded config (``env1``, ``env2``, ``lab``) or a YAML file path."""
+    """Load a named embedded config (:data:`ENV_NAMES`) or a YAML file path."""
     if name_or_path in ENV_NAMES:
         text = (CONFIG_DIR / f"{name_or_path}.yaml").read_text()
         return from_dict(EnvConfig, yaml.safe_load(text))

@@ -38,7 +38,7 @@ from fieldste.filter import (
 from fieldste.information import mutual_information, subsample
 from fieldste.rewards import active_perception_reward, distance_term, extrinsic_reward
 from fieldste.scenarios import Scenario, sample_scenario
-from fieldste.sensor import sample_measurement
+from fieldste.sensor import measure, measure_wind, wind_rng
 
 try:  # gymnasium is a training/test dependency, not a runtime one
     import gymnasium as gym
@@ -104,9 +104,13 @@ class BatchSTEEnv:
         return sc
 
     def _measure(self, b: int) -> float:
-        s = self.cfg.sensor
-        c = self.scenarios[b].concentration(*self.pos[b])
-        return float(sample_measurement(c, s.sigma_env, s.beta, self.noise[b], s.clip_at_zero))
+        """One reading of row ``b`` at its position (the config's sensor model); with ``wind_noise`` also a wind
+        reading, which the row's filter, features and reward then use."""
+        sc = self.scenarios[b]
+        if self.cfg.wind_noise.enabled:
+            self.plume.V_m_s[b], self.plume.chi_rad[b] = measure_wind(sc.V_m_s, sc.chi_rad, self.cfg.wind_noise,
+                                                                     self.wind[b])
+        return float(measure(sc.concentration(*self.pos[b]), self.cfg.sensor, self.noise[b]))
 
     def _start(self, rows: np.ndarray, scenarios: Optional[List[Scenario]] = None) -> None:
         """Begin new episodes in ``rows``: scenario, filter, first measurement at the start position."""
@@ -114,6 +118,7 @@ class BatchSTEEnv:
             sc = scenarios[j] if scenarios is not None else self._draw()
             self.scenarios[b] = sc
             self.noise[b] = np.random.default_rng(sc.seed)
+            self.wind[b] = wind_rng(sc.seed)
             self.pos[b] = sc.start_xy_m
             self.source[b] = sc.source_xy_m
             self.plume.set(b, PlumeParams.from_scenarios([sc]))
@@ -138,6 +143,7 @@ class BatchSTEEnv:
         b = self.batch
         self.scenarios: List[Optional[Scenario]] = [None] * b
         self.noise: List[Optional[np.random.Generator]] = [None] * b
+        self.wind: List[Optional[np.random.Generator]] = [None] * b
         self.pos = np.zeros((b, 2))
         self.source = np.zeros((b, 2))
         self.steps = np.zeros(b, dtype=np.int64)

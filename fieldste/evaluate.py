@@ -22,7 +22,7 @@ from fieldste.episode import FAILURES, inside_area, next_position, outcome, succ
 from fieldste.filter import ParticleFilter
 from fieldste.policies import Policy, make_policy
 from fieldste.scenarios import Scenario, generate_scenarios, read_scenarios
-from fieldste.sensor import sample_measurement
+from fieldste.sensor import measure, measure_wind, wind_rng
 
 PAPER_TABLE_IV = {  # method: (env1 SR %, env1 MTD m, env2 SR %, env2 MTD m)
     "infotaxis": (87.6, 155.6, 83.0, 169.0),
@@ -42,11 +42,17 @@ def filter_rng(seed: int, index: int) -> np.random.Generator:
 def run_episode(cfg: EnvConfig, scenario: Scenario, policy: Policy, rng: np.random.Generator) -> Dict:
     """One search from ``scenario.start_xy_m`` until convergence, leaving the area or ``cfg.max_steps`` moves."""
     noise = np.random.default_rng(scenario.seed)
-    sens = cfg.sensor
+    wind = wind_rng(scenario.seed) if cfg.wind_noise.enabled else None
     pf = ParticleFilter.for_scenario(cfg, scenario, rng)
     policy.reset()
     pos = np.array(scenario.start_xy_m, float)
-    z = float(sample_measurement(scenario.concentration(*pos), sens.sigma_env, sens.beta, noise, sens.clip_at_zero))
+
+    def read(p: np.ndarray) -> float:
+        if wind is not None:   # the wind measured with this reading: the filter and the policy use it
+            pf.set_wind(*measure_wind(scenario.V_m_s, scenario.chi_rad, cfg.wind_noise, wind))
+        return float(measure(scenario.concentration(*p), cfg.sensor, noise))
+
+    z = read(pos)
     steps, oob, decision_ms = 0, False, []
     while True:
         t0 = time.perf_counter()
@@ -61,8 +67,7 @@ def run_episode(cfg: EnvConfig, scenario: Scenario, policy: Policy, rng: np.rand
             oob = True
             break
         pos = new
-        z = float(sample_measurement(scenario.concentration(*pos), sens.sigma_env, sens.beta, noise,
-                                     sens.clip_at_zero))
+        z = read(pos)
     est = pf.estimate()
     error = float(math.hypot(est.mean_xyq[0] - scenario.source_xy_m[0], est.mean_xyq[1] - scenario.source_xy_m[1]))
     converged = pf.converged and not oob

@@ -27,7 +27,7 @@ from typing import Optional
 import numpy as np
 
 from fieldste.config import EnvConfig
-from fieldste.filter import row_rngs
+from fieldste.filter import prior_bounds, row_rngs
 from fieldste.information import subsample
 from fieldste.numerics import logsumexp
 
@@ -61,7 +61,7 @@ class Mixture:
 def normalise_particles(theta: np.ndarray, cfg: EnvConfig) -> np.ndarray:
     """Map the prior box onto the unit cube: ``(x / W, y / H, (q - q_lo) / (q_hi - q_lo))``."""
     w, h = cfg.area_m
-    q_lo, q_hi = cfg.plume.q_mg_s
+    q_lo, q_hi = prior_bounds(cfg)[0][2], prior_bounds(cfg)[1][2]   # the filter's q prior (filter.prior_q_mg_s)
     return (theta - np.array([0.0, 0.0, q_lo])) / np.array([w, h, max(q_hi - q_lo, 1e-12)])
 
 

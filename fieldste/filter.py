@@ -26,7 +26,7 @@ import numpy as np
 from fieldste.config import EnvConfig, SensorConfig
 from fieldste.numerics import logsumexp
 from fieldste.plume import concentration
-from fieldste.sensor import log_likelihood
+from fieldste.sensor import max_log_likelihood, sensor_log_likelihood
 
 
 @dataclass
@@ -74,7 +74,7 @@ class FilterState:
     theta: np.ndarray          # (B, Np, 3)  x_s [m], y_s [m], q_s [mg/s]
     logw: np.ndarray           # (B, Np)     normalised log-weights
     loglik: np.ndarray         # (B, Np)     cumulative log-likelihood of all measurements
-    hist: np.ndarray           # (B, T, 3)   measurement x [m], y [m], z [mg/m^3]
+    hist: np.ndarray           # (B, T, 3)   measurement x [m], y [m], z [mg/m^3] (+ V [m/s], chi [rad]: 5)
     n_meas: np.ndarray         # (B,)        number of measurements so far
     n_distinct: np.ndarray     # (B,)        distinct particles (counted after each resampling)
     mcmc_adapt: np.ndarray     # (B,)        adaptive factor on the MCMC proposal scale (1 at an episode start)
@@ -92,9 +92,17 @@ class FilterState:
 
 
 def prior_bounds(cfg: EnvConfig) -> Tuple[np.ndarray, np.ndarray]:
-    """Uniform prior box over (x_s, y_s, q_s): the area and the config's q range."""
+    """Uniform prior box over (x_s, y_s, q_s): the area and ``filter.prior_q_mg_s`` (default: the config's
+    scenario q range)."""
     w, h = cfg.area_m
-    return (np.array([0.0, 0.0, cfg.plume.q_mg_s[0]]), np.array([w, h, cfg.plume.q_mg_s[1]]))
+    q = cfg.filter.prior_q_mg_s if cfg.filter.prior_q_mg_s is not None else cfg.plume.q_mg_s
+    return (np.array([0.0, 0.0, q[0]]), np.array([w, h, q[1]]))
+
+
+def history_width(cfg: EnvConfig) -> int:
+    """Columns of the measurement history: x, y, z; plus the measured wind V, chi of each reading when the config
+    measures the wind with noise (``wind_noise``), so every reading keeps the wind it was taken under."""
+    return 5 if cfg.wind_noise.enabled else 3
 
 
 def sample_prior(cfg: EnvConfig, shape: Tuple[int, ...], rng: np.random.Generator) -> np.ndarray:
@@ -110,7 +118,7 @@ def init_state(cfg: EnvConfig, batch: int, rng: np.random.Generator, history: Op
         theta=sample_prior(cfg, (batch, n), rng),
         logw=np.full((batch, n), -np.log(n)),
         loglik=np.zeros((batch, n)),
-        hist=np.zeros((batch, t, 3)),
+        hist=np.zeros((batch, t, history_width(cfg))),
         n_meas=np.zeros(batch, dtype=np.int64),
         n_distinct=np.full(batch, n, dtype=np.int64),
         mcmc_adapt=np.ones(batch),
@@ -132,7 +140,7 @@ def reset_rows(state: FilterState, rows: np.ndarray, cfg: EnvConfig, rng: np.ran
 
 
 def _grow_history(state: FilterState) -> None:
-    extra = np.zeros((state.batch, state.hist.shape[1], 3))
+    extra = np.zeros((state.batch,) + state.hist.shape[1:])
     state.hist = np.concatenate([state.hist, extra], axis=1)
 
 
@@ -146,20 +154,24 @@ def update(state: FilterState, xy: np.ndarray, z: np.ndarray, plume: PlumeParams
         rows = np.arange(state.batch)
     theta = state.theta[rows]
     c = predict(theta, xy, plume.take(rows))
-    ll = log_likelihood(np.asarray(z, float)[:, None], c, sensor.sigma_env, sensor.beta, sensor.clip_at_zero)
+    ll = sensor_log_likelihood(np.asarray(z, float)[:, None], c, sensor)
     logw = state.logw[rows] + ll
     state.logw[rows] = logw - logsumexp(logw, axis=1, keepdims=True)
     state.loglik[rows] += ll
-    _append_history(state, rows, xy, z)
+    _append_history(state, rows, xy, z, plume)
 
 
-def _append_history(state: FilterState, rows: np.ndarray, xy: np.ndarray, z: np.ndarray) -> None:
+def _append_history(state: FilterState, rows: np.ndarray, xy: np.ndarray, z: np.ndarray,
+                    plume: PlumeParams) -> None:
     if np.any(state.n_meas[rows] >= state.hist.shape[1]):
         _grow_history(state)
     k = state.n_meas[rows]
     state.hist[rows, k, 0] = xy[:, 0]
     state.hist[rows, k, 1] = xy[:, 1]
     state.hist[rows, k, 2] = z
+    if state.hist.shape[2] == 5:   # the wind each reading was taken under
+        state.hist[rows, k, 3] = plume.V_m_s[rows]
+        state.hist[rows, k, 4] = plume.chi_rad[rows]
     state.n_meas[rows] = k + 1
 
 
@@ -208,14 +220,17 @@ cache, about twice as fast as one (T, N) pass."""
 
 def history_loglik(theta: np.ndarray, hist: np.ndarray, plume: PlumeParams, sensor: SensorConfig) -> np.ndarray:
     """Sum over the measurements ``hist (T, 3)`` of log p(z_t | theta) for one environment: ``theta (N, 3)`` ->
-    ``(N,)``. ``plume`` holds that environment's parameters as shape-(1,) arrays."""
+    ``(N,)``. ``plume`` holds that environment's parameters as shape-(1,) arrays; a history of 5 columns carries
+    each reading's measured wind (V, chi), which then replaces the plume's."""
     xs, ys, q = theta[None, :, 0], theta[None, :, 1], theta[None, :, 2]
     p = (plume.tau_s[0], plume.D_m2_s[0], plume.V_m_s[0], plume.chi_rad[0])
     total = np.zeros(len(theta))
     for i in range(0, len(hist), HISTORY_BLOCK):
         h = hist[i:i + HISTORY_BLOCK]
+        if h.shape[1] == 5:
+            p = (plume.tau_s[0], plume.D_m2_s[0], h[:, 3:4], h[:, 4:5])
         c = concentration(h[:, 0:1], h[:, 1:2], xs, ys, q, *p)
-        total += log_likelihood(h[:, 2:3], c, sensor.sigma_env, sensor.beta, sensor.clip_at_zero).sum(axis=0)
+        total += sensor_log_likelihood(h[:, 2:3], c, sensor).sum(axis=0)
     return total
 
 
@@ -241,9 +256,9 @@ def proposal_cholesky(theta: np.ndarray, logw: np.ndarray, cfg: EnvConfig) -> np
 
 def max_loglik_term(sensor: SensorConfig) -> float:
     """An upper bound on any single log p(z | theta) (eq. 7): -log sigma_env - log sqrt(2 pi), since sigma_T >=
-    sigma_env; a censored zero reading (clipping sensor) is a probability, at most 1 (log 0)."""
-    top = -np.log(sensor.sigma_env) - 0.5 * np.log(2.0 * np.pi)
-    return max(top, 0.0) if sensor.clip_at_zero else top
+    sigma_env; a censored zero reading (clipping sensor) is a probability, at most 1 (log 0); the bound of
+    :func:`fieldste.sensor.max_log_likelihood` for the other sensor models."""
+    return max_log_likelihood(sensor)
 
 
 def _proposal_loglik(prop: np.ndarray, hist: np.ndarray, pl: PlumeParams, sensor: SensorConfig,
@@ -433,9 +448,8 @@ def assimilate(state: FilterState, xy: np.ndarray, z: np.ndarray, plume: PlumePa
     n = state.n_particles
     target = fc.resample_threshold * n
     c = predict(state.theta[rows], xy, plume.take(rows))
-    ll = log_likelihood(np.asarray(z, float)[:, None], c, cfg.sensor.sigma_env, cfg.sensor.beta,
-                        cfg.sensor.clip_at_zero)
-    _append_history(state, rows, xy, z)
+    ll = sensor_log_likelihood(np.asarray(z, float)[:, None], c, cfg.sensor)
+    _append_history(state, rows, xy, z, plume)
     remaining = np.ones(len(rows))
     done_temp = np.zeros(len(rows))
     resampled = np.zeros(len(rows), bool)
@@ -489,11 +503,26 @@ def std_xy(cov: np.ndarray) -> np.ndarray:
     return np.sqrt(np.maximum(cov[..., 0, 0] + cov[..., 1, 1], 0.0))
 
 
+def park_normalised_std(cov: np.ndarray, cfg: EnvConfig) -> np.ndarray:
+    """Park et al.'s convergence statistic: sqrt(var_x / W^2 + var_y / H^2 + var_q / Q^2), with W, H, Q the
+    widths of the prior box (60 m, 60 m, 5000 mg/s in park2022); dimensionless."""
+    lo, hi = prior_bounds(cfg)
+    span2 = (hi - lo) ** 2
+    v = cov[..., 0, 0] / span2[0] + cov[..., 1, 1] / span2[1] + cov[..., 2, 2] / span2[2]
+    return np.sqrt(np.maximum(v, 0.0))
+
+
 def converged(cov: np.ndarray, n_distinct: np.ndarray, cfg: EnvConfig) -> np.ndarray:
-    """The stop rule (docs/conventions.md, "Stopping rule"): std_xy < ``stop_std_m`` AND at least
-    ``min_distinct_frac * Np`` distinct particles, so a cloud impoverished onto a few copies never "converges"."""
+    """The stop rule (docs/conventions.md, "Stopping rule"): the statistic of ``filter.stop_rule`` below its
+    threshold (``xy_std``: std_xy < ``stop_std_m``; ``park_normalised``: :func:`park_normalised_std` <
+    ``stop_normalised``) AND at least ``min_distinct_frac * Np`` distinct particles, so a cloud impoverished onto a
+    few copies never "converges"."""
     fc = cfg.filter
-    return (std_xy(cov) < fc.stop_std_m) & (np.asarray(n_distinct) >= fc.min_distinct_frac * fc.n_particles)
+    if fc.stop_rule == "park_normalised":
+        small = park_normalised_std(cov, cfg) < fc.stop_normalised
+    else:
+        small = std_xy(cov) < fc.stop_std_m
+    return small & (np.asarray(n_distinct) >= fc.min_distinct_frac * fc.n_particles)
 
 
 class ParticleFilter:
@@ -528,6 +557,12 @@ class ParticleFilter:
     @property
     def n_measurements(self) -> int:
         return int(self.state.n_meas[0])
+
+    def set_wind(self, V_m_s: float, chi_rad: float) -> None:
+        """The wind measured with the next reading (``wind_noise``): the next :meth:`update` and the policy's
+        predictions use it, and the history keeps it with that reading."""
+        self.plume.V_m_s[0] = V_m_s
+        self.plume.chi_rad[0] = chi_rad
 
     def update(self, x_m: float, y_m: float, z: float) -> Estimate:
         """Fold in one measurement, resample + move if needed, and return the new estimate."""

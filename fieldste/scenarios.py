@@ -1,8 +1,9 @@
 """Scenarios: one source term, start position and wind, reproducible from a seed, stored as JSON Lines.
 
 Line format (keys exactly): ``source_xy_m``, ``start_xy_m``, ``q_mg_s``, ``tau_s``, ``D_m2_s``, ``V_m_s``,
-``chi_deg``, ``seed`` (the measurement-noise seed). Source and start are uniform over the area; q, tau, D, V, chi
-uniform over the config's ranges (Table I).
+``chi_deg``, ``seed`` (the measurement-noise seed). Source and start are uniform over the area (the source at
+least ``plume.source_margin_m`` inside it; a pair closer than ``plume.min_start_distance_m`` is redrawn); q, tau,
+D, V, chi uniform over the config's ranges (Table I).
 """
 
 from __future__ import annotations
@@ -98,11 +99,16 @@ class Scenario:
 
 
 def sample_scenario(cfg: EnvConfig, rng: np.random.Generator) -> Scenario:
-    """Draw one scenario: source and start uniform over the area, plume parameters uniform over the ranges."""
+    """Draw one scenario: source and start uniform over the area (see the module docstring for the margin and the
+    least start distance), plume parameters uniform over the ranges."""
     w, h = cfg.area_m
     p = cfg.plume
-    src = (float(rng.uniform(0, w)), float(rng.uniform(0, h)))
-    start = (float(rng.uniform(0, w)), float(rng.uniform(0, h)))
+    m = p.source_margin_m
+    while True:   # (source, start) pairs closer than plume.min_start_distance_m are redrawn together
+        src = (float(rng.uniform(m, w - m)), float(rng.uniform(m, h - m)))
+        start = (float(rng.uniform(0, w)), float(rng.uniform(0, h)))
+        if p.min_start_distance_m <= 0.0 or math.hypot(start[0] - src[0], start[1] - src[1]) >= p.min_start_distance_m:
+            break
     vals = [float(rng.uniform(*r)) for r in (p.q_mg_s, p.tau_s, p.D_m2_s, p.V_m_s, p.chi_deg)]
     noise_seed = int(rng.integers(0, 2**31 - 1))
     return Scenario(src, start, *vals, seed=noise_seed)
