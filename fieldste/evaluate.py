@@ -8,16 +8,18 @@ resample + move and the policy's decision included).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
-from typing import Dict, List, Optional, Sequence
+from pathlib import Path
+from typing import Dict, List, Optional, Sequence, Union
 
 import numpy as np
 
-from fieldste.config import EnvConfig, load_env_config
+from fieldste.config import ConfigError, EnvConfig, load_env_config
 from fieldste.episode import FAILURES, inside_area, next_position, outcome, success_at_end
 from fieldste.filter import ParticleFilter
 from fieldste.policies import Policy, make_policy
@@ -33,6 +35,19 @@ PAPER_TABLE_IV = {  # method: (env1 SR %, env1 MTD m, env2 SR %, env2 MTD m)
     "Lee et al.": (91.6, 95.8, 86.0, 100.4),
     "CIG-SAC": (98.3, 80.2, 95.0, 86.2),
 }
+
+PARK2022_RESULTS = {  # Park et al. RA-L 2022, their 1000 test scenarios, 4 m steps: (SR %, mean steps of successes)
+    "DDPG-GRU + GMM3": (92.2, 27.2),
+    "GMM-DDPG": (86.2, 32.3),
+    "entrotaxis, 8 headings": (83.7, 31.4),
+    "entrotaxis, 16 headings": (85.2, 31.0),
+    "infotaxis, 16 headings": (79.8, 46.6),
+}
+"""Their released per-episode results (``test_data.mat`` files of ``mkpark2017/IROS_RDDPG-STE``) give exactly these
+figures; :func:`read_park_results` reads such a file for :func:`compare_episodes`."""
+
+PARK2022_COUNTERPART = {("infotaxis", 16): "infotaxis, 16 headings", ("entrotaxis", 8): "entrotaxis, 8 headings",
+                        ("entrotaxis", 16): "entrotaxis, 16 headings"}
 
 
 def filter_rng(seed: int, index: int) -> np.random.Generator:
@@ -88,7 +103,7 @@ def run_episode(cfg: EnvConfig, scenario: Scenario, policy: Policy, rng: np.rand
 
 
 def _run_chunk(args) -> List[Dict]:
-    env, policy_name, policy_kwargs, seed, items = args
+    env, policy_name, policy_kwargs, seed, items = args  # env: a name, a YAML path or an EnvConfig
     try:
         from threadpoolctl import threadpool_limits
         limiter = threadpool_limits(1)
@@ -117,16 +132,30 @@ def _progress(done: int, total: int, t0: float, succ: int) -> None:
     sys.stderr.flush()
 
 
+def with_max_steps(cfg: EnvConfig, max_steps: Optional[int]) -> EnvConfig:
+    """``cfg`` with its step limit replaced (``None`` keeps it): the same set-up under another test protocol's
+    limit (Park et al. test their DRL policies over 300 steps, infotaxis and entrotaxis over 150)."""
+    if max_steps is None:
+        return cfg
+    if max_steps < 1:
+        raise ConfigError(f"--max-steps must be >= 1, got {max_steps}")
+    return dataclasses.replace(cfg, max_steps=int(max_steps))
+
+
 def evaluate(env: str, policy: str, scenarios: Sequence[Scenario], seed: int, workers: int = 1,
-             policy_kwargs: Optional[Dict] = None, progress: bool = True, chunk: int = 5) -> Dict:
-    """Run every scenario with ``policy`` and summarise as the JSON of the evaluation CLI."""
+             policy_kwargs: Optional[Dict] = None, progress: bool = True, chunk: int = 5,
+             max_steps: Optional[int] = None) -> Dict:
+    """Run every scenario with ``policy`` and summarise as the JSON of the evaluation CLI. ``max_steps``
+    overrides the config's step limit (see :func:`with_max_steps`)."""
     policy_kwargs = policy_kwargs or {}
-    cfg = load_env_config(env)
+    base = load_env_config(env)
+    cfg = with_max_steps(base, max_steps)
     for i, sc in enumerate(scenarios):
         sc.check_inside(cfg, f"scenario {i}")
     make_policy(policy, cfg, **policy_kwargs)  # fail fast on a bad name
     items = list(enumerate(scenarios))
-    chunks = [(env, policy, policy_kwargs, seed, items[i:i + chunk]) for i in range(0, len(items), chunk)]
+    job_env: Union[str, EnvConfig] = env if cfg is base else cfg
+    chunks = [(job_env, policy, policy_kwargs, seed, items[i:i + chunk]) for i in range(0, len(items), chunk)]
     results: List[Dict] = []
     t0 = time.monotonic()
     succ = 0
@@ -146,7 +175,13 @@ def evaluate(env: str, policy: str, scenarios: Sequence[Scenario], seed: int, wo
         if pool is not None:
             pool.shutdown()
     results.sort(key=lambda r: r["index"])
-    return summarise(env, policy, seed, results)
+    out = summarise(env, policy, seed, results)
+    out["max_steps"] = cfg.max_steps
+    out["step_m"] = cfg.step_m
+    n_headings = getattr(make_policy(policy, cfg, **policy_kwargs), "headings", None)
+    if n_headings is not None:
+        out["headings"] = len(n_headings)
+    return out
 
 
 def summarise(env: str, policy: str, seed: int, results: List[Dict]) -> Dict:
@@ -169,6 +204,7 @@ def summarise(env: str, policy: str, seed: int, results: List[Dict]) -> Dict:
         "success_rate_at_end": sum(r["success_at_end"] for r in results) / n if n else 0.0,
         "mean_travel_distance_m": float(np.mean([r["travel_m"] for r in ok])) if ok else None,
         "mean_steps": float(np.mean([r["steps"] for r in results])) if n else None,
+        "mean_steps_success": float(np.mean([r["steps"] for r in ok])) if ok else None,
         "failures": {f: sum(r["failure"] == f for r in results) for f in FAILURES},
         "decision_ms": {"median": float(np.nanmedian(times)), "p95": float(np.nanpercentile(times, 95))},
         "episodes_detail": detail,
@@ -199,6 +235,79 @@ def format_table(summary: Dict) -> str:
     return "\n".join(lines)
 
 
+def read_park_results(path: Union[str, Path]) -> Dict[str, List]:
+    """Park et al.'s per-episode results from one of their ``test_data.mat`` files (keys ``steps_list`` and
+    ``episode_reward_list``; success is a reward of at least 100, as their test scripts count it). Returns
+    ``{"success": [bool], "steps": [int]}`` in episode order. A missing or malformed file raises
+    :class:`ConfigError` naming it."""
+    from scipy.io import loadmat
+    p = Path(path)
+    try:
+        m = loadmat(str(p))
+    except FileNotFoundError:
+        raise ConfigError(f"Park results file not found: {p}") from None
+    except (ValueError, TypeError, OSError) as exc:
+        raise ConfigError(f"{p}: not a MATLAB .mat file ({exc})") from None
+    missing = [k for k in ("steps_list", "episode_reward_list") if k not in m]
+    if missing:
+        raise ConfigError(f"{p}: missing {missing}; expected Park et al.'s test_data.mat "
+                          f"(steps_list, episode_reward_list)")
+    steps = np.ravel(m["steps_list"]).astype(int)
+    reward = np.ravel(m["episode_reward_list"]).astype(float)
+    if len(steps) != len(reward):
+        raise ConfigError(f"{p}: steps_list has {len(steps)} episodes but episode_reward_list {len(reward)}")
+    return {"success": [bool(r >= 100.0) for r in reward], "steps": [int(v) for v in steps]}
+
+
+def compare_episodes(summary: Dict, theirs: Dict[str, List]) -> Dict:
+    """Episode-by-episode agreement of ``summary`` (ours, on their scenarios in order) with their results
+    (:func:`read_park_results`) over the episodes both ran: how many both solved, only we, only they, neither;
+    and the mean steps of each over the episodes both solved (a like-for-like step count)."""
+    ours = summary["episodes_detail"]
+    n = min(len(ours), len(theirs["success"]))
+    if n == 0:
+        raise ValueError("no episodes to compare")
+    a = np.array([bool(e["success"]) for e in ours[:n]])
+    b = np.array(theirs["success"][:n], bool)
+    sa = np.array([e["steps"] for e in ours[:n]], float)
+    sb = np.array(theirs["steps"][:n], float)
+    both = a & b
+    return {
+        "episodes": n,
+        "both": int(both.sum()), "only_ours": int((a & ~b).sum()), "only_theirs": int((~a & b).sum()),
+        "neither": int((~a & ~b).sum()),
+        "success_rate_ours": float(a.mean()), "success_rate_theirs": float(b.mean()),
+        "mean_steps_both_ours": float(sa[both].mean()) if both.any() else None,
+        "mean_steps_both_theirs": float(sb[both].mean()) if both.any() else None,
+    }
+
+
+def format_park_table(summaries: Sequence[Dict]) -> str:
+    """Our runs on Park et al.'s test set beside their published results (:data:`PARK2022_RESULTS`): one row per
+    run (success rate, mean steps of the successful episodes), then their rows."""
+    rows = [("Method", "SR (%)", "mean steps (successes)", "step limit", "Park et al.'s counterpart")]
+    for s in summaries:
+        ok = [e["steps"] for e in s["episodes_detail"] if e["success"]]
+        heads = s.get("headings")
+        name = s["policy"] + (f", {heads} headings" if heads else "")
+        counterpart = PARK2022_COUNTERPART.get((s["policy"], heads), "DDPG-GRU + GMM3" if s["policy"].startswith(
+            "onnx") else "-")
+        ref = PARK2022_RESULTS.get(counterpart)
+        ref_text = f"{counterpart}: {ref[0]:.1f} % / {ref[1]:.1f}" if ref else "-"
+        rows.append((f"{name} ({s['env']}, fieldste)", f"{100 * s['success_rate']:.1f}",
+                     f"{np.mean(ok):.1f}" if ok else "-", str(s.get("max_steps", "-")), ref_text))
+    for name, (sr, steps) in PARK2022_RESULTS.items():
+        rows.append((f"{name} (Park et al. 2022)", f"{sr:.1f}", f"{steps:.1f}",
+                     "300" if "DDPG" in name else "150", "-"))
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    lines = []
+    for j, r in enumerate(rows):
+        lines.append("| " + " | ".join(c.ljust(w) for c, w in zip(r, widths)) + " |")
+        if j == 0:
+            lines.append("|" + "|".join("-" * (w + 2) for w in widths) + "|")
+    return "\n".join(lines)
+
+
 def load_scenarios_for(env: str, n: int, seed: int, scenarios_file: Optional[str]) -> List[Scenario]:
     if scenarios_file:
         scs = read_scenarios(scenarios_file)
@@ -206,4 +315,5 @@ def load_scenarios_for(env: str, n: int, seed: int, scenarios_file: Optional[str
     return generate_scenarios(load_env_config(env), n, seed)
 
 
-__all__ = ["run_episode", "evaluate", "summarise", "format_table", "load_scenarios_for"]
+__all__ = ["run_episode", "evaluate", "summarise", "format_table", "load_scenarios_for", "with_max_steps",
+           "read_park_results", "compare_episodes", "format_park_table"]

@@ -62,6 +62,9 @@ def _evaluate_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--headings", type=int, default=None, help="candidate headings (information policies)")
     p.add_argument("--json", default=None, help="write the summary JSON here")
     p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--max-steps", type=int, default=None, help="override the config's step limit")
+    p.add_argument("--compare", default=None, metavar="MAT",
+                   help="Park et al.'s per-episode results (their test_data.mat) to compare with, episode by episode")
 
 
 def _evaluate_run(args: argparse.Namespace) -> int:
@@ -70,11 +73,25 @@ def _evaluate_run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--episodes must be >= 1, got {args.episodes}")
     scs = load_scenarios_for(args.env, args.episodes, args.seed, args.scenarios)
     kwargs = {"n_headings": args.headings} if args.headings else {}
+    theirs = None
+    if args.compare:
+        from fieldste.evaluate import read_park_results
+        theirs = read_park_results(args.compare)   # read first: a bad file fails before the run
     summary = evaluate(args.env, args.policy, scs, args.seed, workers=args.workers, policy_kwargs=kwargs,
-                       progress=not args.no_progress)
+                       progress=not args.no_progress, max_steps=args.max_steps)
     if args.scenarios:
         summary["scenarios_file"] = args.scenarios
     print(format_table(summary))
+    if args.env.startswith("park2022") or theirs is not None:
+        from fieldste.evaluate import format_park_table
+        print(format_park_table([summary]))
+    if theirs is not None:
+        from fieldste.evaluate import compare_episodes
+        summary["compare"] = dict(compare_episodes(summary, theirs), file=args.compare)
+        c = summary["compare"]
+        print(f"episode by episode vs {args.compare} ({c['episodes']} episodes): both solved {c['both']}, only ours "
+              f"{c['only_ours']}, only theirs {c['only_theirs']}, neither {c['neither']}; mean steps where both "
+              f"solved: ours {c['mean_steps_both_ours']}, theirs {c['mean_steps_both_theirs']}")
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(summary, indent=1) + "\n")
