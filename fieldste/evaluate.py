@@ -152,7 +152,7 @@ def evaluate(env: str, policy: str, scenarios: Sequence[Scenario], seed: int, wo
     cfg = with_max_steps(base, max_steps)
     for i, sc in enumerate(scenarios):
         sc.check_inside(cfg, f"scenario {i}")
-    make_policy(policy, cfg, **policy_kwargs)  # fail fast on a bad name
+    probe = make_policy(policy, cfg, **policy_kwargs)  # fail fast on a bad name
     items = list(enumerate(scenarios))
     job_env: Union[str, EnvConfig] = env if cfg is base else cfg
     chunks = [(job_env, policy, policy_kwargs, seed, items[i:i + chunk]) for i in range(0, len(items), chunk)]
@@ -178,9 +178,9 @@ def evaluate(env: str, policy: str, scenarios: Sequence[Scenario], seed: int, wo
     out = summarise(env, policy, seed, results)
     out["max_steps"] = cfg.max_steps
     out["step_m"] = cfg.step_m
-    n_headings = getattr(make_policy(policy, cfg, **policy_kwargs), "headings", None)
-    if n_headings is not None:
-        out["headings"] = len(n_headings)
+    headings = getattr(probe, "headings", None)
+    if headings is not None:
+        out["headings"] = len(headings)
     return out
 
 

@@ -335,3 +335,15 @@ def test_park_table_puts_each_run_beside_its_counterpart():
     text = format_park_table([s])
     assert "| infotaxis, 16 headings (park2022, fieldste) | 90.0" in text
     assert "infotaxis, 16 headings: 79.8 % / 46.6" in text
+
+
+def test_park2022_json_is_the_same_with_any_number_of_workers():
+    from fieldste.evaluate import evaluate
+    scs = [SC, dataclasses.replace(SC, seed=5, start_xy_m=(50.0, 10.0))]
+
+    def run(workers):
+        d = evaluate("park2022", "infotaxis", scs, 3, workers=workers, progress=False, chunk=1, max_steps=4)
+        d.pop("decision_ms")
+        return [{k: v for k, v in e.items() if k != "decision_ms_median"} for e in d.pop("episodes_detail")], d
+
+    assert run(1) == run(2)
