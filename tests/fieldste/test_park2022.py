@@ -79,30 +79,19 @@ def test_table_one_envs_keep_their_defaults():
         assert (lo[2], hi[2]) == cfg.plume.q_mg_s
 
 
-def test_park_options_are_validated_with_the_key_path():
-    d = to_dict(load_env_config("env1"))
-    d["sensor"]["truth_offset"] = 0.2
-    with pytest.raises(ConfigError, match=r"sensor\.truth_offset: only the park_truncated model"):
-        from_dict(EnvConfig, d)
-    d = to_dict(PARK)
-    d["filter"]["stop_rule"] = "trace"
-    with pytest.raises(ConfigError, match=r"filter\.stop_rule: 'trace' is not allowed; choose one of"):
-        from_dict(EnvConfig, d)
-    d = to_dict(PARK)
-    d["filter"]["prior_q_mg_s"] = [5000.0, 0.0]
-    with pytest.raises(ConfigError, match=r"filter\.prior_q_mg_s: low 5000\.0 is greater than high 0\.0"):
-        from_dict(EnvConfig, d)
-    d = to_dict(PARK)
-    d["sensor"]["model"] = "poisson"
-    with pytest.raises(ConfigError, match=r"sensor\.model: 'poisson' is not allowed"):
-        from_dict(EnvConfig, d)
-    d = to_dict(PARK)
-    d["plume"]["source_margin_m"] = 30.0
-    with pytest.raises(ConfigError, match=r"plume\.source_margin_m: 30\.0 leaves no room"):
-        from_dict(EnvConfig, d)
-    d = to_dict(PARK)
-    d["wind_noise"]["angle_deg"] = -1.0
-    with pytest.raises(ConfigError, match=r"wind_noise\.angle_deg: -1\.0 is out of range"):
+@pytest.mark.parametrize("base,section,key,value,message", [
+    ("env1", "sensor", "truth_offset", 0.2, r"sensor\.truth_offset: only the park_truncated model"),
+    ("park2022", "filter", "stop_rule", "trace", r"filter\.stop_rule: 'trace' is not allowed; choose one of"),
+    ("park2022", "filter", "prior_q_mg_s", [5000.0, 0.0], r"filter\.prior_q_mg_s: low 5000\.0 is greater than high"),
+    ("park2022", "sensor", "model", "poisson", r"sensor\.model: 'poisson' is not allowed"),
+    ("park2022", "sensor", "clip_at_zero", True, r"sensor\.clip_at_zero: the park_truncated model never reads"),
+    ("park2022", "plume", "source_margin_m", 30.0, r"plume\.source_margin_m: 30\.0 leaves no room"),
+    ("park2022", "wind_noise", "angle_deg", -1.0, r"wind_noise\.angle_deg: -1\.0 is out of range"),
+])
+def test_park_options_are_validated_with_the_key_path(base, section, key, value, message):
+    d = to_dict(load_env_config(base))
+    d[section][key] = value
+    with pytest.raises(ConfigError, match=message):
         from_dict(EnvConfig, d)
 
 
