@@ -181,6 +181,11 @@ command("mission", "run (or --resume, or --check) a mission from a config")((_mi
 def _replay_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("log", help="a mission log (mission.jsonl)")
     p.add_argument("--tol", type=float, default=1e-9, help="relative tolerance of the comparison")
+    p.add_argument("--png", default=None, metavar="FILE",
+                   help="also draw the mission (trajectory, final belief; the true plume if simulated) to FILE")
+    p.add_argument("--plume-range", type=float, nargs=2, default=None, metavar=("LO", "HI"),
+                   help="fixed colour scale of the plume in mg/m^3, so figures of several runs compare "
+                        "(default: the run's own peak rounded up to a power of ten, 4 decades deep)")
 
 
 def _replay_run(args: argparse.Namespace) -> int:

@@ -25,7 +25,8 @@ from typing import Any, Dict, Optional, TextIO, Tuple
 from fieldste.config import to_dict
 from mission.config import MissionConfig, default_mission_config, load_mission_config, mission_config_from_dict
 from mission.log import LOG_NAME, MissionLog, read_log
-from mission.plot import mission_picture, write_png
+from mission.plot import save_mission_png
+from mission.replay import mission_figure
 from mission.runner import MissionResult, MissionRunner, build_rig, make_mission_policy
 
 SUMMARY_KEYS = ("success", "estimate_xyq", "error_m", "steps", "travel_m", "decision_ms_median")
@@ -66,15 +67,20 @@ def hil_config(cfg: MissionConfig, max_steps: Optional[int] = None) -> MissionCo
 class ProgressPrinter:
     """One line per step (and per notable phase change) to ``stream``."""
 
-    def __init__(self, stream: Optional[TextIO] = None):
+    def __init__(self, stream: Optional[TextIO] = None, mg_m3_per_ppm: Optional[float] = None):
         self.stream = stream
+        self.mg_m3_per_ppm = mg_m3_per_ppm   # shows the SCD30's ppm (above background) beside mg/m^3
 
     def __call__(self, kind: str, d: Dict[str, Any]) -> None:
         if kind == "decision":
             ex, ey, q = d["estimate_xyq"]
             note = "  (kept inside the area)" if d["corrected"] else ""
+            ppm = d.get("excess_ppm")
+            if ppm is None and self.mg_m3_per_ppm:
+                ppm = d["z_mg_m3"] / self.mg_m3_per_ppm
+            ppm_text = "" if ppm is None else f" ({ppm:6.1f} ppm above background)"
             self._p(f"step {d['step']:3d}/{d['max_steps']}  t {d['t_s']:7.1f} s  at ({d['x_m']:5.2f}, "
-                    f"{d['y_m']:5.2f})  z {d['z_mg_m3']:7.1f} mg/m^3  estimate ({ex:5.2f}, {ey:5.2f}) "
+                    f"{d['y_m']:5.2f})  z {d['z_mg_m3']:7.1f} mg/m^3{ppm_text}  estimate ({ex:5.2f}, {ey:5.2f}) "
                     f"q {q:6.1f} mg/s  std {d['std_xy_m']:5.2f} m  heading {math.degrees(d['heading_rad']):6.1f} "
                     f"deg  decision {d['decision_ms']:6.1f} ms{note}")
         elif kind == "phase" and (d["phase"] in ("SETTLE", "HOLD", "TERMINATE") or d["event"] in
@@ -94,14 +100,7 @@ def write_outputs(out_dir: Path, result: MissionResult, runner: MissionRunner) -
     assert tuple(summary) == SUMMARY_KEYS
     sp = out_dir / "summary.json"
     sp.write_text(json.dumps(summary, indent=1) + "\n")
-    log = read_log(runner.log.path)
-    traj = [(m["x_m"], m["y_m"]) for m in log.of("measurement")]
-    sc = runner.rig.scenario
-    rgb = mission_picture(runner.env.area_m, traj, runner.pf.particles, runner.pf.weights,
-                          estimate_xy=result.estimate_xyq[:2], std_xy_m=result.std_xy_m,
-                          source_xy=None if sc is None else sc.source_xy_m,
-                          concentration=None if sc is None else sc.concentration)
-    return sp, write_png(out_dir / "mission.png", rgb)
+    return sp, save_mission_png(mission_figure(read_log(runner.log.path), runner.pf), out_dir / "mission.png")
 
 
 def default_out_dir(cfg: MissionConfig, hil: bool) -> Path:
@@ -125,7 +124,7 @@ def run_demo(hil: bool = False, seed: Optional[int] = None, out: Optional[str] =
         cfg = dataclasses.replace(cfg, max_steps=int(max_steps))
     env = cfg.env_config()
     out_dir = Path(out) if out else default_out_dir(cfg, hil)
-    pr = ProgressPrinter(stream)
+    pr = ProgressPrinter(stream, mg_m3_per_ppm=cfg.conversion.factor())
     kind = cfg.drivers.kind
     if hil:
         pr._p(f"fieldste demo --hil: real drivers against the emulators (Limo and SCD30 on ptys, pose over Zenoh "
@@ -142,8 +141,9 @@ def run_demo(hil: bool = False, seed: Optional[int] = None, out: Optional[str] =
     if rig.scenario is not None:
         sc = rig.scenario
         pr._p(f"true source ({sc.source_xy_m[0]:.2f}, {sc.source_xy_m[1]:.2f}) q {sc.q_mg_s:.1f} mg/s; start "
-              f"({sc.start_xy_m[0]:.2f}, {sc.start_xy_m[1]:.2f}); wind {sc.V_m_s:.2f} m/s from chi "
-              f"{sc.chi_deg:.0f} deg")
+              f"({sc.start_xy_m[0]:.2f}, {sc.start_xy_m[1]:.2f}); wind {sc.V_m_s:.2f} m/s, chi {sc.chi_deg:.0f} deg: "
+              f"the plume extends toward (sin chi, -cos chi) = ({math.sin(sc.chi_rad):.2f}, "
+              f"{-math.cos(sc.chi_rad):.2f})")
     with MissionLog(out_dir / LOG_NAME, fsync=cfg.log.fsync) as log:
         runner = MissionRunner(cfg, rig, log, env=env, policy=policy, policy_info=info, progress=pr)
         t0 = time.monotonic()

@@ -1,158 +1,378 @@
-"""A PNG of a mission without matplotlib: a numpy RGB raster written with zlib and the PNG chunk format.
+"""Figures, drawn with matplotlib's Agg backend (the optional ``plot`` extra; the robot does not need it).
 
-The picture (:func:`mission_picture`): the true plume (if known) as a log-scaled heat map, the final belief as
-particles (white), the trajectory (orange line, a dot at each reading), the start (cyan square), the true source
-(green ring) and the estimate (magenta cross, with a ring of radius std_xy).
+- :func:`save_mission_png` draws a :class:`MissionFigure`: the area in metres, the plume of the true source (when
+  known) on a log colour scale in mg/m^3 with a colour bar, the trajectory with step numbers at intervals, the
+  start, the true source, the estimate with its 1- and 2-sigma ellipses, the final particles, a title and a
+  legend; a second panel zooms on the final belief so the particles are not hidden under the estimate's marker.
+  ``fieldste demo`` and ``fieldste replay LOG --png FILE`` build it from a mission log (mission/replay.py).
+- :func:`save_evaluation_png` draws ``fieldste evaluate`` summaries: success rate with its 95 % Wilson interval
+  and mean travel distance with its 95 % normal interval per policy, the histogram of steps and of final error.
+- :func:`new_figure` / :func:`save_png` are the two primitives the monitor's map uses too.
+
+Every figure is a ``matplotlib.figure.Figure`` with its own Agg canvas (no pyplot, no global state), so drawing
+from a thread is safe. Without matplotlib, :class:`PlotUnavailable` says how to install it.
 """
 
 from __future__ import annotations
 
 import math
-import struct
-import zlib
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Optional, Sequence, Tuple
+from typing import Any, Callable, Dict, Optional, Sequence, Tuple
 
 import numpy as np
 
-Color = Tuple[int, int, int]
-WHITE: Color = (255, 255, 255)
-ORANGE: Color = (255, 150, 30)
-GREEN: Color = (40, 230, 70)
-MAGENTA: Color = (255, 40, 220)
-CYAN: Color = (40, 220, 255)
-BACKGROUND: Color = (20, 20, 30)
-_RAMP = np.array([(20, 20, 30), (40, 30, 110), (30, 110, 160), (60, 170, 120), (210, 210, 60), (250, 250, 200)],
-                 float)
+DPI = 100
+MAX_PARTICLE_DOTS = 1000        # the final belief is drawn as this many systematic-resampled particles
+MAX_STEP_LABELS = 12            # step numbers written along the trajectory
+PLUME_GRID = 200                # the plume is evaluated on PLUME_GRID x PLUME_GRID cell centres
+PLUME_DECADES = 4               # the colour scale spans this many decades below its top
 
 
-def png_bytes(rgb: np.ndarray) -> bytes:
-    """An 8-bit RGB PNG of ``rgb (H, W, 3) uint8``: signature, IHDR, one zlib IDAT (filter 0 rows), IEND."""
-    rgb = np.ascontiguousarray(rgb, dtype=np.uint8)
-    if rgb.ndim != 3 or rgb.shape[2] != 3:
-        raise ValueError(f"expected an (H, W, 3) array, got shape {rgb.shape}")
-    h, w, _ = rgb.shape
-
-    def chunk(tag: bytes, data: bytes) -> bytes:
-        return struct.pack(">I", len(data)) + tag + data + struct.pack(">I", zlib.crc32(tag + data) & 0xFFFFFFFF)
-
-    raw = b"".join(b"\x00" + rgb[y].tobytes() for y in range(h))
-    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0))
-            + chunk(b"IDAT", zlib.compress(raw, 6)) + chunk(b"IEND", b""))
+class PlotUnavailable(RuntimeError):
+    """matplotlib is not installed (it is the optional ``plot`` extra)."""
 
 
-def write_png(path: str | Path, rgb: np.ndarray) -> Path:
+def _mpl():
+    try:
+        import matplotlib
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+    except ImportError:
+        raise PlotUnavailable("figures need matplotlib, the optional 'plot' extra: "
+                              "pip install 'fieldste[plot]' (or pip install matplotlib)") from None
+    return matplotlib, Figure, FigureCanvasAgg
+
+
+def new_figure(width_in: float, height_in: float):
+    """A matplotlib Figure with its own Agg canvas."""
+    _, Figure, FigureCanvasAgg = _mpl()
+    fig = Figure(figsize=(width_in, height_in), dpi=DPI)
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def save_png(fig, path: str | Path) -> Path:
+    """Write ``fig`` as PNG (parent folders created) and return the path."""
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
-    p.write_bytes(png_bytes(rgb))
+    fig.savefig(p, format="png", dpi=DPI)
     return p
 
 
-def colormap(v: np.ndarray) -> np.ndarray:
-    """Values in [0, 1] -> RGB uint8 along a dark-blue-green-yellow ramp."""
-    v = np.clip(np.nan_to_num(v, nan=0.0), 0.0, 1.0) * (len(_RAMP) - 1)
-    i = np.minimum(v.astype(int), len(_RAMP) - 2)
-    f = (v - i)[..., None]
-    return (_RAMP[i] * (1 - f) + _RAMP[i + 1] * f).astype(np.uint8)
+# ---------------------------------------------------------------------------------------------------------------
+# Shared pieces
 
 
-class Canvas:
-    """An RGB raster over the area ``[0, W] x [0, H]`` (metres), y up."""
-
-    def __init__(self, area_m: Sequence[float], px_per_m: float = 60.0, margin_px: int = 10):
-        self.w_m, self.h_m = float(area_m[0]), float(area_m[1])
-        self.s = float(px_per_m)
-        self.m = int(margin_px)
-        self.wp = int(round(self.w_m * self.s)) + 2 * self.m
-        self.hp = int(round(self.h_m * self.s)) + 2 * self.m
-        self.rgb = np.zeros((self.hp, self.wp, 3), np.uint8)
-        self.rgb[:] = BACKGROUND
-
-    def px(self, x_m: float, y_m: float) -> Tuple[int, int]:
-        """(column, row) of a point."""
-        return int(round(self.m + x_m * self.s)), int(round(self.hp - 1 - self.m - y_m * self.s))
-
-    def field(self, values: np.ndarray) -> None:
-        """Paint ``values (rows, cols)`` in [0, 1] (row 0 = y = 0) over the area."""
-        rows, cols = values.shape
-        img = colormap(values[::-1])
-        ys = np.linspace(0, rows - 1, self.hp - 2 * self.m).round().astype(int)
-        xs = np.linspace(0, cols - 1, self.wp - 2 * self.m).round().astype(int)
-        self.rgb[self.m:self.hp - self.m, self.m:self.wp - self.m] = img[ys][:, xs]
-
-    def dot(self, x_m: float, y_m: float, color: Color, r: int = 1) -> None:
-        c, rr = self.px(x_m, y_m)
-        self.rgb[max(rr - r, 0):max(rr + r + 1, 0), max(c - r, 0):max(c + r + 1, 0)] = color
-
-    def line(self, a: Tuple[float, float], b: Tuple[float, float], color: Color, r: int = 1) -> None:
-        (c0, r0), (c1, r1) = self.px(*a), self.px(*b)
-        n = max(abs(c1 - c0), abs(r1 - r0), 1)
-        for t in np.linspace(0.0, 1.0, n + 1):
-            c, rr = int(round(c0 + t * (c1 - c0))), int(round(r0 + t * (r1 - r0)))
-            self.rgb[max(rr - r, 0):max(rr + r + 1, 0), max(c - r, 0):max(c + r + 1, 0)] = color
-
-    def ring(self, x_m: float, y_m: float, radius_m: float, color: Color, width_px: float = 1.5) -> None:
-        cc, rc = self.px(x_m, y_m)
-        rad = max(radius_m * self.s, 3.0)
-        yy, xx = np.ogrid[:self.hp, :self.wp]
-        d = np.sqrt((xx - cc) ** 2 + (yy - rc) ** 2)
-        self.rgb[np.abs(d - rad) <= width_px] = color
-
-    def cross(self, x_m: float, y_m: float, color: Color, size_px: int = 8) -> None:
-        c, r = self.px(x_m, y_m)
-        for k in range(-size_px, size_px + 1):
-            for cc, rr in ((c + k, r + k), (c + k, r - k)):
-                if 0 <= rr < self.hp and 0 <= cc < self.wp:
-                    self.rgb[max(rr - 1, 0):rr + 2, max(cc - 1, 0):cc + 2] = color
-
-    def square(self, x_m: float, y_m: float, color: Color, half_px: int = 5) -> None:
-        c, r = self.px(x_m, y_m)
-        self.rgb[max(r - half_px, 0):r + half_px + 1, max(c - half_px, 0):c + half_px + 1] = color
+def weighted_cov_xy(particles_xyq: np.ndarray, weights: Optional[np.ndarray] = None) -> np.ndarray:
+    """The weighted 2 x 2 covariance of the particles' (x, y), m^2."""
+    pts = np.asarray(particles_xyq, float)[:, :2]
+    w = np.full(len(pts), 1.0 / len(pts)) if weights is None else np.asarray(weights, float)
+    w = w / w.sum()
+    d = pts - w @ pts
+    return (d * w[:, None]).T @ d
 
 
-def mission_picture(area_m: Sequence[float], trajectory_xy: Sequence[Sequence[float]],
-                    particles_xyq: Optional[np.ndarray] = None, weights: Optional[np.ndarray] = None,
-                    estimate_xy: Optional[Sequence[float]] = None, std_xy_m: Optional[float] = None,
-                    source_xy: Optional[Sequence[float]] = None, concentration=None, px_per_m: float = 60.0,
-                    n_particle_dots: int = 600) -> np.ndarray:
-    """The mission picture as an RGB array; ``concentration(x, y)`` (vectorised, mg/m^3) paints the plume."""
-    cv = Canvas(area_m, px_per_m)
-    if concentration is not None:
-        n = 160
-        xs = (np.arange(n) + 0.5) * cv.w_m / n
-        ys = (np.arange(n) + 0.5) * cv.h_m / n
-        gx, gy = np.meshgrid(xs, ys)
-        c = np.asarray(concentration(gx, gy), float)
-        top = np.nanmax(c) if np.isfinite(c).any() else 1.0
-        cv.field(np.log1p(np.maximum(c, 0.0)) / math.log1p(max(top, 1e-9)))
-    if particles_xyq is not None and len(particles_xyq):
-        pts = np.asarray(particles_xyq, float)
-        if weights is not None and len(pts) > n_particle_dots:
-            w = np.asarray(weights, float)
-            cdf = np.cumsum(w / w.sum())
-            u = (np.arange(n_particle_dots) + 0.5) / n_particle_dots
-            pts = pts[np.minimum(np.searchsorted(cdf, u), len(pts) - 1)]
-        for p in pts:
-            cv.dot(p[0], p[1], WHITE, 0)
-    traj = [tuple(map(float, p[:2])) for p in trajectory_xy]
-    for a, b in zip(traj, traj[1:]):
-        cv.line(a, b, ORANGE, 1)
-    for p in traj:
-        cv.dot(p[0], p[1], ORANGE, 2)
-    if traj:
-        cv.square(traj[0][0], traj[0][1], CYAN)
-    if source_xy is not None:
-        cv.ring(source_xy[0], source_xy[1], 0.15, GREEN, 2.0)
-    if estimate_xy is not None:
-        cv.cross(estimate_xy[0], estimate_xy[1], MAGENTA)
-        if std_xy_m is not None and math.isfinite(std_xy_m):
-            cv.ring(estimate_xy[0], estimate_xy[1], std_xy_m, MAGENTA, 1.0)
-    return cv.rgb
+def ellipse_xy(center: Sequence[float], cov: np.ndarray, n_sigma: float, n: int = 100) -> np.ndarray:
+    """``(n, 2)`` points of the ``n_sigma`` ellipse of a 2-D Gaussian (Mahalanobis distance ``n_sigma``)."""
+    vals, vecs = np.linalg.eigh(np.asarray(cov, float)[:2, :2])
+    radii = n_sigma * np.sqrt(np.maximum(vals, 0.0))
+    t = np.linspace(0.0, 2.0 * math.pi, n)
+    circle = np.stack([np.cos(t) * radii[0], np.sin(t) * radii[1]], axis=1)
+    return np.asarray(center, float)[:2] + circle @ vecs.T
+
+
+def systematic_subsample(particles: np.ndarray, weights: Optional[np.ndarray], n: int) -> np.ndarray:
+    """At most ``n`` particles, drawn by deterministic systematic resampling on ``weights``."""
+    pts = np.asarray(particles, float)
+    if weights is None or len(pts) <= n:
+        return pts
+    w = np.asarray(weights, float)
+    cdf = np.cumsum(w / w.sum())
+    u = (np.arange(n) + 0.5) / n
+    return pts[np.minimum(np.searchsorted(cdf, u), len(pts) - 1)]
+
+
+def label_interval(n_points: int, max_labels: int = MAX_STEP_LABELS) -> int:
+    """Every how many steps a step number is written: 1, 2, 5, 10, 20, 50, ... so at most ``max_labels``."""
+    for k in (1, 2, 5, 10, 20, 50, 100, 200, 500, 1000, 2000, 5000, 10000):
+        if n_points <= k * max_labels:
+            return k
+    return int(math.ceil(n_points / max_labels))
+
+
+def plume_scale(top_mg_m3: float) -> Tuple[float, float]:
+    """The default colour range: the top rounded up to a power of ten, :data:`PLUME_DECADES` decades deep, so
+    runs of one set-up usually share a scale (pass ``plume_range_mg_m3`` to fix it for a comparison)."""
+    top = 10.0 ** math.ceil(math.log10(max(top_mg_m3, 1e-9)))
+    return top / 10.0 ** PLUME_DECADES, top
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# The mission figure
+
+
+@dataclass(frozen=True)
+class MissionFigure:
+    """What a mission figure shows. Positions in m; ``concentration(x, y)`` (vectorised, mg/m^3) is the true
+    plume (simulation only); ``cov_xy_m2`` the estimate's 2 x 2 covariance (else from the particles)."""
+
+    area_m: Tuple[float, float]
+    trajectory_xy_m: Tuple[Tuple[float, float], ...]
+    title: str = ""
+    particles_xyq: Optional[np.ndarray] = None
+    weights: Optional[np.ndarray] = None
+    estimate_xy_m: Optional[Tuple[float, float]] = None
+    cov_xy_m2: Optional[np.ndarray] = None
+    source_xy_m: Optional[Tuple[float, float]] = None
+    concentration: Optional[Callable[[Any, Any], Any]] = None
+    plume_range_mg_m3: Optional[Tuple[float, float]] = None
+    success_radius_m: Optional[float] = None
+    wind_m_s_deg: Optional[Tuple[float, float]] = None     # (V, chi): the arrow points where the plume extends
+
+
+def _plume_grid(fig: MissionFigure) -> Tuple[np.ndarray, Tuple[float, float]]:
+    w, h = fig.area_m
+    xs = (np.arange(PLUME_GRID) + 0.5) * w / PLUME_GRID
+    ys = (np.arange(PLUME_GRID) + 0.5) * h / PLUME_GRID
+    gx, gy = np.meshgrid(xs, ys)
+    c = np.asarray(fig.concentration(gx, gy), float)  # type: ignore[misc]
+    finite = c[np.isfinite(c)]
+    rng = fig.plume_range_mg_m3 or plume_scale(float(finite.max()) if finite.size else 1.0)
+    return c, (float(rng[0]), float(rng[1]))
+
+
+def _belief_cov(fig: MissionFigure) -> Optional[np.ndarray]:
+    if fig.cov_xy_m2 is not None:
+        return np.asarray(fig.cov_xy_m2, float)[:2, :2]
+    if fig.particles_xyq is not None and len(fig.particles_xyq):
+        return weighted_cov_xy(fig.particles_xyq, fig.weights)
+    return None
+
+
+def _draw_belief(ax, fig: MissionFigure, pts: Optional[np.ndarray], cov: Optional[np.ndarray], size: float,
+                 legend: bool) -> None:
+    if pts is not None and len(pts):
+        ax.scatter(pts[:, 0], pts[:, 1], s=size, c="white", edgecolors="black", linewidths=0.3, alpha=0.8,
+                   zorder=3, label=f"final particles ({len(pts)} drawn)" if legend else None)
+    if fig.estimate_xy_m is not None and cov is not None and np.all(np.isfinite(cov)):
+        for k, style in ((1.0, "-"), (2.0, "--")):
+            e = ellipse_xy(fig.estimate_xy_m, cov, k)
+            ax.plot(e[:, 0], e[:, 1], style, color="magenta", lw=1.4, zorder=5,
+                    label=f"estimate {k:.0f}-sigma ellipse" if legend else None)
+    if fig.source_xy_m is not None:
+        ax.plot(*fig.source_xy_m, marker="*", ms=16, mfc="none", mec="lime", mew=2.0, ls="none", zorder=6,
+                label="true source" if legend else None)
+    if fig.estimate_xy_m is not None:
+        ax.plot(*fig.estimate_xy_m, marker="+", ms=14, color="magenta", mew=2.0, ls="none", zorder=7,
+                label="estimate" if legend else None)
+
+
+def _wind_arrow(ax, fig: MissionFigure) -> str:
+    """A small arrow in the area's top-right corner pointing where the plume extends; returns its caption."""
+    v, chi_deg = fig.wind_m_s_deg  # type: ignore[misc]
+    w, h = fig.area_m
+    chi = math.radians(chi_deg)
+    d = np.array([math.sin(chi), -math.cos(chi)])     # eq. 1: the plume extends toward (sin chi, -cos chi)
+    r = 0.05 * max(w, h)
+    c = np.array([w - 1.4 * r, h - 1.4 * r])
+    ax.annotate("", xy=tuple(c + r * d), xytext=tuple(c - r * d), zorder=9,
+                arrowprops={"arrowstyle": "-|>,head_width=0.4", "color": "white", "lw": 2.2})
+    return f"wind {v:.2f} m/s, chi {chi_deg:.0f} deg: plume toward ({d[0]:.2f}, {d[1]:.2f}) (arrow, top right)"
+
+
+def save_mission_png(fig: MissionFigure, path: str | Path) -> Path:
+    """Draw ``fig`` (see :class:`MissionFigure`) and write it as PNG; returns the path."""
+    mpl, _, _ = _mpl()
+    from matplotlib.colors import LogNorm
+    w, h = (float(v) for v in fig.area_m)
+    figure = new_figure(13.0, 6.5)
+    figure.set_layout_engine("constrained")
+    ax, zx = figure.subplots(1, 2, gridspec_kw={"width_ratios": [1.25, 1.0]})
+    figure.suptitle(fig.title or "fieldste mission", fontsize=12)
+    if fig.concentration is not None:
+        c, (lo, hi) = _plume_grid(fig)
+        cmap = mpl.colormaps["viridis"].with_extremes(under=mpl.colormaps["viridis"](0.0))
+        im = ax.imshow(np.clip(c, lo * 0.5, None), origin="lower", extent=(0, w, 0, h), cmap=cmap,
+                       norm=LogNorm(lo, hi), interpolation="bilinear", zorder=0)
+        cb = figure.colorbar(im, ax=ax, extend="min", fraction=0.05, pad=0.02)
+        cb.set_label("true mean concentration (mg/m^3, log scale)")
+    else:
+        ax.set_facecolor("#f4f4f4")
+        ax.text(0.5, 0.01, "real mission: the true plume and source are unknown", transform=ax.transAxes,
+                ha="center", va="bottom", fontsize=9, color="0.35")
+    ax.add_patch(mpl.patches.Rectangle((0, 0), w, h, fill=False, ec="black", lw=1.5, zorder=2))
+    traj = np.asarray(fig.trajectory_xy_m, float).reshape(-1, 2)
+    pts = None
+    if fig.particles_xyq is not None and len(fig.particles_xyq):
+        pts = systematic_subsample(fig.particles_xyq, fig.weights, MAX_PARTICLE_DOTS)
+    every = label_interval(max(len(traj) - 1, 0))
+    if len(traj):
+        ax.plot(traj[:, 0], traj[:, 1], "-", color="orange", lw=1.6, zorder=4,
+                label=f"trajectory (step numbers every {every})")
+        ax.plot(traj[:, 0], traj[:, 1], "o", color="orange", mec="black", mew=0.4, ms=3.5, zorder=4)
+        for i in range(every, len(traj), every):
+            ax.annotate(str(i), traj[i], xytext=(4, 4), textcoords="offset points", fontsize=8, color="white",
+                        zorder=8, bbox={"boxstyle": "round,pad=0.15", "fc": "black", "ec": "none", "alpha": 0.6})
+        ax.plot(traj[0, 0], traj[0, 1], "s", ms=9, mfc="cyan", mec="black", zorder=6, ls="none",
+                label="start (step 0)")
+    cov = _belief_cov(fig)
+    _draw_belief(ax, fig, pts, cov, 3.0, legend=True)
+    caption = f"search area {w:g} m x {h:g} m"
+    if fig.wind_m_s_deg is not None:
+        caption += "\n" + _wind_arrow(ax, fig)
+    pad = 0.02 * max(w, h)
+    ax.set_xlim(-pad, w + pad)
+    ax.set_ylim(-pad, h + pad)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_title(caption, fontsize=10)
+    # zoom on the final belief
+    centre = fig.estimate_xy_m if fig.estimate_xy_m is not None else (w / 2, h / 2)
+    half = 0.5
+    if cov is not None and np.all(np.isfinite(cov)):
+        half = max(3.0 * math.sqrt(max(float(np.max(np.linalg.eigvalsh(cov))), 0.0)), 0.15)
+    if fig.source_xy_m is not None:
+        half = max(half, 1.2 * max(abs(fig.source_xy_m[0] - centre[0]), abs(fig.source_xy_m[1] - centre[1])))
+    if fig.success_radius_m:
+        half = max(half, 1.15 * fig.success_radius_m)
+        ring = np.linspace(0, 2 * math.pi, 200)
+        zx.plot(centre[0] + fig.success_radius_m * np.cos(ring), centre[1] + fig.success_radius_m * np.sin(ring),
+                ":", color="0.2", lw=1.2, label=f"success radius {fig.success_radius_m:g} m around the estimate")
+    _draw_belief(zx, fig, pts, cov, 7.0, legend=False)
+    zx.set_xlim(centre[0] - half, centre[0] + half)
+    zx.set_ylim(centre[1] - half, centre[1] + half)
+    zx.set_aspect("equal")
+    zx.set_facecolor("#dde3ea")
+    zx.grid(True, color="white", lw=0.8)
+    zx.set_xlabel("x (m)")
+    zx.set_ylabel("y (m)")
+    zx.set_title(f"final belief, zoomed ({2 * half:.2g} m x {2 * half:.2g} m)", fontsize=10)
+    handles, labels = ax.get_legend_handles_labels()
+    h2, l2 = zx.get_legend_handles_labels()
+    figure.legend(handles + h2, labels + l2, loc="outside lower center", ncol=4, fontsize=9)
+    return save_png(figure, path)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# The evaluation figure
+
+
+def wilson_interval(successes: int, n: int, z: float = 1.959963984540054) -> Tuple[float, float]:
+    """The Wilson score interval of a binomial proportion (95 % for the default ``z``)."""
+    if n <= 0:
+        return (0.0, 1.0)
+    p = successes / n
+    den = 1.0 + z * z / n
+    centre = (p + z * z / (2 * n)) / den
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+def mean_interval(values: Sequence[float], z: float = 1.959963984540054) -> Tuple[float, float, float]:
+    """(mean, low, high): the mean with its normal-approximation 95 % interval (mean +- z * s / sqrt(n))."""
+    v = np.asarray(values, float)
+    if v.size == 0:
+        return (math.nan, math.nan, math.nan)
+    m = float(v.mean())
+    half = z * float(v.std(ddof=1)) / math.sqrt(v.size) if v.size > 1 else 0.0
+    return (m, m - half, m + half)
+
+
+def _label(summary: Dict) -> str:
+    return f"{summary['policy']} ({summary['env']})"
+
+
+def save_evaluation_png(summaries: Sequence[Dict], path: str | Path,
+                        paper: Optional[Dict[str, Tuple[float, float]]] = None,
+                        success_radius_m: Optional[float] = None) -> Path:
+    """Draw ``fieldste evaluate`` summaries (with ``episodes_detail``): success rate (95 % Wilson interval) and
+    MTD of the successful episodes (95 % normal interval) per policy, the histograms of steps and of final
+    error. ``paper`` maps a summary's label to the paper's (SR %, MTD m), drawn as open diamonds."""
+    if not summaries:
+        raise ValueError("no evaluation summary to draw")
+    figure = new_figure(12.0, 8.0)
+    gs = figure.add_gridspec(2, 2, left=0.08, right=0.98, bottom=0.08, top=0.9, hspace=0.38, wspace=0.25)
+    ax_sr, ax_mtd = figure.add_subplot(gs[0, 0]), figure.add_subplot(gs[0, 1])
+    ax_steps, ax_err = figure.add_subplot(gs[1, 0]), figure.add_subplot(gs[1, 1])
+    seeds = sorted({str(s.get("seed")) for s in summaries})
+    figure.suptitle(f"fieldste evaluate: {', '.join(sorted({s['env'] for s in summaries}))}, "
+                    f"{', '.join(str(s['episodes']) for s in summaries)} episodes, seed {', '.join(seeds)}"
+                    + (f"; scenarios {summaries[0]['scenarios_file']}" if summaries[0].get("scenarios_file")
+                       else ""), fontsize=12)
+    labels = [_label(s) for s in summaries]
+    ypos = np.arange(len(summaries))[::-1]
+    colours = [f"C{i}" for i in range(len(summaries))]
+    for y, s, col in zip(ypos, summaries, colours):
+        det = s["episodes_detail"]
+        n = len(det)
+        k = sum(bool(d["success"]) for d in det)
+        lo, hi = wilson_interval(k, n)
+        sr = 100.0 * k / n if n else math.nan
+        ax_sr.errorbar([sr], [y], xerr=[[sr - 100 * lo], [100 * hi - sr]], fmt="o", color=col, capsize=5, ms=7)
+        ax_sr.annotate(f"{sr:.1f} % [{100 * lo:.1f}, {100 * hi:.1f}]  ({k}/{n})", (sr, y), xytext=(0, 9),
+                       textcoords="offset points", ha="center", fontsize=9)
+        m, mlo, mhi = mean_interval([d["travel_m"] for d in det if d["success"]])
+        if math.isfinite(m):
+            ax_mtd.errorbar([m], [y], xerr=[[m - mlo], [mhi - m]], fmt="o", color=col, capsize=5, ms=7)
+            ax_mtd.annotate(f"{m:.1f} m [{mlo:.1f}, {mhi:.1f}]", (m, y), xytext=(0, 9), textcoords="offset points",
+                            ha="center", fontsize=9)
+        ref = (paper or {}).get(_label(s))
+        if ref is not None:
+            ax_sr.plot([ref[0]], [y], "D", mfc="none", mec="black", ms=8,
+                       label="paper, Table IV" if y == ypos[0] else None)
+            ax_mtd.plot([ref[1]], [y], "D", mfc="none", mec="black", ms=8,
+                        label="paper, Table IV" if y == ypos[0] else None)
+    for ax, what in ((ax_sr, "success rate (%), 95 % Wilson interval"),
+                     (ax_mtd, "mean travel distance of successes (m), 95 % interval")):
+        ax.set_yticks(ypos)
+        ax.set_yticklabels(labels)
+        ax.set_ylim(-0.8, len(summaries) - 0.2)
+        ax.set_xlabel(what)
+        ax.grid(True, axis="x", alpha=0.4)
+        if paper and any(_label(s) in paper for s in summaries):
+            ax.legend(loc="lower left", fontsize=8)
+    lo_sr = min([100 * wilson_interval(sum(bool(d["success"]) for d in s["episodes_detail"]),
+                                       len(s["episodes_detail"]))[0] for s in summaries]
+                + [v[0] for v in (paper or {}).values()])
+    ax_sr.set_xlim(max(0.0, min(lo_sr, 100.0) - 5.0), 100.5)
+    steps_max = max(max((d["steps"] for d in s["episodes_detail"]), default=1) for s in summaries)
+    bins = np.linspace(0, max(steps_max, 1), min(40, max(steps_max, 1)) + 1)
+    err_all = np.array([d["error_m"] for s in summaries for d in s["episodes_detail"]], float)
+    err_all = err_all[np.isfinite(err_all) & (err_all > 0)]
+    e_lo = 10 ** math.floor(math.log10(err_all.min())) if err_all.size else 1e-3
+    e_hi = 10 ** math.ceil(math.log10(err_all.max())) if err_all.size else 10.0
+    ebins = np.logspace(math.log10(e_lo), math.log10(max(e_hi, e_lo * 10)), 41)
+    for s, col in zip(summaries, colours):
+        det = s["episodes_detail"]
+        ax_steps.hist([d["steps"] for d in det], bins=bins, histtype="step", lw=1.8, color=col, label=_label(s))
+        errs = np.clip([d["error_m"] for d in det], ebins[0], ebins[-1])
+        ax_err.hist(errs, bins=ebins, histtype="step", lw=1.8, color=col, label=_label(s))
+    if success_radius_m:
+        ax_err.axvline(success_radius_m, color="black", ls="--", lw=1.0, label=f"success radius {success_radius_m:g} m")
+    ax_steps.set_xlabel("steps per episode")
+    ax_steps.set_ylabel("episodes")
+    ax_steps.set_title("steps (all episodes)", fontsize=10)
+    ax_err.set_xscale("log")
+    ax_err.set_xlabel("final error |estimate - source| (m, log scale)")
+    ax_err.set_ylabel("episodes")
+    ax_err.set_title("final error (all episodes)", fontsize=10)
+    for ax in (ax_steps, ax_err):
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=8)
+    return save_png(figure, path)
 
 
 def read_png_size(data: bytes) -> Tuple[int, int]:
     """(width, height) from a PNG's IHDR (for tests and checks)."""
     if data[:8] != b"\x89PNG\r\n\x1a\n" or data[12:16] != b"IHDR":
         raise ValueError("not a PNG")
+    import struct
     w, h = struct.unpack(">II", data[16:24])
     return int(w), int(h)
+
+
+__all__ = ["MissionFigure", "PlotUnavailable", "save_mission_png", "save_evaluation_png", "wilson_interval",
+           "mean_interval", "ellipse_xy", "weighted_cov_xy", "label_interval", "plume_scale", "new_figure",
+           "save_png", "read_png_size"]

@@ -4,11 +4,17 @@ The header holds the env config, the plume parameters the filter assumed and the
 records hold, in order, every (x, y, z) the filter was given. The filter's random stream is consumed only by its
 updates, so feeding the same measurements with the same seed reproduces every estimate exactly (on the same
 numpy). The same reconstruction is how ``fieldste mission --resume`` restores an interrupted mission.
+
+``--png FILE`` draws the mission from its log (:func:`mission_figure`, the same figure ``fieldste demo`` writes):
+real missions too; the true plume and source only where the log holds the simulated truth. A log with no
+measurement has nothing to replay: :class:`NothingToReplay`, exit status 1.
 """
 
 from __future__ import annotations
 
+import json
 import math
+import sys
 from dataclasses import dataclass
 from typing import Any, Dict, List, Optional, Sequence, Tuple
 
@@ -16,7 +22,13 @@ import numpy as np
 
 from fieldste.config import EnvConfig, from_dict
 from fieldste.filter import Estimate, ParticleFilter, PlumeParams
+from fieldste.scenarios import Scenario
 from mission.log import LogContents, read_log
+from mission.plot import MissionFigure
+
+
+class NothingToReplay(ValueError):
+    """The log holds no measurement: there is no estimate to recompute."""
 
 
 def filter_seed(seed: int) -> List[int]:
@@ -87,14 +99,25 @@ def _logged_estimate(log: LogContents) -> Tuple[Optional[Tuple[float, float, flo
     return None, None
 
 
-def replay(path: str, tol: float = 1e-9) -> ReplayReport:
-    """Recompute the estimate from the log's measurements; ``match`` if it equals the logged one within
-    ``tol`` (relative to the value's scale)."""
-    log = read_log(path)
+def replay_filter(log: LogContents) -> Tuple[EnvConfig, ParticleFilter, List[Tuple[float, float, float]],
+                                              Optional[Estimate]]:
+    """The filter rebuilt from the log with every logged measurement applied, and its last estimate.
+    Raises :class:`NothingToReplay` when the log holds no measurement."""
     env, pf, meas = filter_from_log(log)
+    if not meas:
+        raise NothingToReplay(f"{log.path}: no measurement in the log, nothing to replay (the mission stopped "
+                              f"before its first reading)")
     est: Optional[Estimate] = None
     for x, y, z in meas:
         est = pf.update(x, y, z)
+    return env, pf, meas, est
+
+
+def replay(path: str, tol: float = 1e-9, log: Optional[LogContents] = None) -> ReplayReport:
+    """Recompute the estimate from the log's measurements; ``match`` if it equals the logged one within
+    ``tol`` (relative to the value's scale). Raises :class:`NothingToReplay` for a log without measurements."""
+    log = read_log(path) if log is None else log
+    env, pf, meas, est = replay_filter(log)
     logged, logged_std = _logged_estimate(log)
     rep_xyq = None if est is None else tuple(est.mean_xyq)
     diff = None
@@ -107,7 +130,73 @@ def replay(path: str, tol: float = 1e-9) -> ReplayReport:
                         logged, logged_std, diff, match, log.finished, log.truncated)
 
 
+def true_scenario(log: LogContents) -> Optional[Scenario]:
+    """The simulated truth the header records (``truth.scenario``), or None (a real mission)."""
+    truth = log.header.get("truth")
+    if not isinstance(truth, dict) or truth.get("scenario") is None:
+        return None
+    sc = truth["scenario"]
+    return Scenario.from_mapping(json.loads(sc) if isinstance(sc, str) else sc, f"{log.path}: header truth")
+
+
+def _title(log: LogContents) -> str:
+    h = log.header
+    cfg = h.get("config") if isinstance(h.get("config"), dict) else {}
+    pol = h.get("policy") if isinstance(h.get("policy"), dict) else {}
+    env = h.get("env", {}).get("name") if isinstance(h.get("env"), dict) else None
+    res = log.last("result")
+    if res is None:
+        outcome = "unfinished (no result record)"
+    else:
+        outcome = str(res.get("reason", "?"))
+        if res.get("success") is not None:
+            outcome += ", success" if res.get("success") else ", no success"
+        if res.get("error_m") is not None:
+            outcome += f", error {float(res['error_m']):.2f} m"
+        if res.get("steps") is not None:
+            outcome += f", {res['steps']} steps"
+        if res.get("travel_m") is not None:
+            outcome += f", {float(res['travel_m']):.1f} m travelled"
+    kind = h.get("driver_kind") or cfg.get("drivers", {}).get("kind", "?")
+    return (f"{h.get('robot_id', '?')}: env {env or cfg.get('env', '?')}, seed {h.get('seed', '?')}, policy "
+            f"{pol.get('name', '?')}, {kind} drivers: {outcome}")
+
+
+def mission_figure(log: LogContents, pf: Optional[ParticleFilter] = None,
+                   plume_range_mg_m3: Optional[Tuple[float, float]] = None) -> MissionFigure:
+    """The figure of a mission from its log; ``pf`` (the mission's own filter, else rebuilt from the log)
+    gives the final particles."""
+    if pf is None:
+        env, pf, _, _ = replay_filter(log)
+    else:
+        env = from_dict(EnvConfig, log.header["env"])
+    traj = tuple((float(m["x_m"]), float(m["y_m"])) for m in log.of("measurement"))
+    est = pf.estimate()
+    res = log.last("result")
+    cov = None
+    if res is not None and res.get("cov") is not None:
+        cov = np.asarray(res["cov"], float)[:2, :2]
+    sc = true_scenario(log)
+    return MissionFigure(area_m=(float(env.area_m[0]), float(env.area_m[1])), trajectory_xy_m=traj,
+                         title=_title(log), particles_xyq=np.asarray(pf.particles), weights=np.asarray(pf.weights),
+                         estimate_xy_m=(float(est.mean_xyq[0]), float(est.mean_xyq[1])), cov_xy_m2=cov,
+                         source_xy_m=None if sc is None else sc.source_xy_m,
+                         concentration=None if sc is None else sc.concentration,
+                         plume_range_mg_m3=plume_range_mg_m3, success_radius_m=env.success_radius_m,
+                         wind_m_s_deg=None if sc is None else (sc.V_m_s, sc.chi_deg))
+
+
 def run_cli(args: Any) -> int:
-    rep = replay(args.log, tol=args.tol)
+    from mission.plot import save_mission_png
+    log = read_log(args.log)
+    try:
+        rep = replay(args.log, tol=args.tol, log=log)
+    except NothingToReplay as exc:
+        print(f"fieldste replay: {exc}", file=sys.stderr)
+        return 1
     print(rep.text())
+    if getattr(args, "png", None):
+        rng = getattr(args, "plume_range", None)
+        p = save_mission_png(mission_figure(log, plume_range_mg_m3=None if rng is None else tuple(rng)), args.png)
+        print(f"figure written to {p}")
     return 0 if rep.match else 1
