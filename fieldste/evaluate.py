@@ -21,7 +21,7 @@ from fieldste.config import EnvConfig, load_env_config
 from fieldste.episode import FAILURES, inside_area, next_position, outcome
 from fieldste.filter import ParticleFilter
 from fieldste.policies import Policy, make_policy
-from fieldste.scenarios import Scenario, generate_scenarios, read_scenarios
+from fieldste.scenarios import Scenario, ScenarioError, generate_scenarios, read_scenarios
 from fieldste.sensor import sample_measurement
 
 PAPER_TABLE_IV = {  # method: (env1 SR %, env1 MTD m, env2 SR %, env2 MTD m)
@@ -177,9 +177,10 @@ def format_table(summary: Dict) -> str:
              "-" if mtd is None else f"{mtd:.1f}", f"{summary['mean_steps']:.1f}",
              f"{summary['decision_ms']['median']:.2f} / {summary['decision_ms']['p95']:.2f}")]
     paper = PAPER_TABLE_IV.get(summary["policy"])
-    if paper is not None and col is not None and "scenarios_file" not in summary:  # the paper's own scenarios
-        rows.append((f"{summary['policy']} (paper, Table IV)", f"{paper[col]:.1f}", f"{paper[col + 1]:.1f}", "-",
-                     "-"))
+    if paper is not None and col is not None:
+        own = " on its own scenarios" if "scenarios_file" in summary else ""
+        rows.append((f"{summary['policy']} (paper, Table IV{own})", f"{paper[col]:.1f}", f"{paper[col + 1]:.1f}",
+                     "-", "-"))
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
     lines = [f"{env}: {summary['episodes']} episodes, seed {summary['seed']}"]
     for j, r in enumerate(rows):
@@ -191,11 +192,29 @@ def format_table(summary: Dict) -> str:
     return "\n".join(lines)
 
 
-def load_scenarios_for(env: str, n: int, seed: int, scenarios_file: Optional[str]) -> List[Scenario]:
+DEFAULT_EPISODES = 100     # drawn from the seed when no scenario file is given
+
+
+def scenarios_path(scenarios_file: str) -> str:
+    """A shipped benchmark's name (``park2022``, fieldste/benchmarks/) -> its file; any other value is a path."""
+    from fieldste.benchmarks import BENCHMARKS, scenario_file
+    return str(scenario_file(scenarios_file)) if scenarios_file in BENCHMARKS else scenarios_file
+
+
+def load_scenarios_for(env: str, n: Optional[int], seed: int, scenarios_file: Optional[str]) -> List[Scenario]:
+    """``n`` scenarios drawn from ``seed`` (default :data:`DEFAULT_EPISODES`), or those of ``scenarios_file``
+    (a path or a shipped benchmark name): the whole file, or its first ``n`` lines; more than it holds is an
+    error."""
+    if n is not None and n < 1:
+        raise ScenarioError(f"--episodes must be >= 1, got {n}")
     if scenarios_file:
-        scs = read_scenarios(scenarios_file)
-        return scs[:n] if n else scs
-    return generate_scenarios(load_env_config(env), n, seed)
+        path = scenarios_path(scenarios_file)
+        scs = read_scenarios(path)
+        if n is not None and n > len(scs):
+            raise ScenarioError(f"--episodes {n} is more than the {len(scs)} scenarios in {path}; leave --episodes "
+                                f"out to run the whole file")
+        return scs if n is None else scs[:n]
+    return generate_scenarios(load_env_config(env), DEFAULT_EPISODES if n is None else n, seed)
 
 
 __all__ = ["run_episode", "evaluate", "summarise", "format_table", "load_scenarios_for"]

@@ -1,8 +1,9 @@
 """The ``fieldste`` command: one entry point with subcommands.
 
-Subcommands register themselves in :data:`COMMANDS` as ``name -> (add_arguments, run)``; ``run(args)`` returns
-the process exit code. Errors a user can fix (a bad config, a malformed scenario file) print one clear line and
-exit with status 2.
+Subcommands register themselves in :data:`COMMANDS` as ``name -> (help, add_arguments, run)``, with one
+example command line in :data:`EXAMPLES` (shown by ``--help``, which also shows every option's default);
+``run(args)`` returns the process exit code. Errors a user can fix (a bad config, a malformed scenario file)
+print one clear line and exit with status 2.
 """
 
 from __future__ import annotations
@@ -19,57 +20,95 @@ from fieldste.scenarios import ScenarioError
 AddArgs = Callable[[argparse.ArgumentParser], None]
 Run = Callable[[argparse.Namespace], int]
 COMMANDS: Dict[str, Tuple[str, AddArgs, Run]] = {}
+EXAMPLES: Dict[str, str] = {}
 
 
-def command(name: str, help_text: str):
+def command(name: str, help_text: str, example: Optional[str] = None):
+    """Register subcommand ``name``; ``example`` (a full command line) is printed at the end of its --help."""
     def deco(fn_pair):
         COMMANDS[name] = (help_text, fn_pair[0], fn_pair[1])
+        if example:
+            EXAMPLES[name] = example
         return fn_pair
     return deco
+
+
+class HelpFormatter(argparse.RawDescriptionHelpFormatter):
+    """Appends ``(default: X)`` to an option's help unless the default is None/False or the help already says
+    what the default is."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        d = action.default
+        if "default" in text or d is None or d is False or d is argparse.SUPPRESS or not action.option_strings:
+            return text
+        return text + " (default: %(default)s)"
+
+
+def _positive(name: str, value: int, minimum: int = 1) -> None:
+    if value < minimum:
+        raise ConfigError(f"{name} must be >= {minimum}, got {value}")
 
 
 # ------------------------------------------------------------------------------------------------ scenarios
 def _scenarios_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--env", default="env1", help=f"one of {list(ENV_NAMES)} or a YAML config path")
-    p.add_argument("--n", type=int, default=1000, help="number of scenarios")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", default="-", help="output JSON Lines file ('-' = stdout)")
+    p.add_argument("--n", type=int, default=1000, help="number of scenarios (>= 1)")
+    p.add_argument("--seed", type=int, default=0, help="the draw's seed: the same seed gives the same file")
+    p.add_argument("--out", default="-", help="output JSON Lines file, folders created ('-' = stdout)")
 
 
 def _scenarios_run(args: argparse.Namespace) -> int:
     from fieldste.config import load_env_config
     from fieldste.scenarios import generate_scenarios
+    _positive("--n", args.n)
     scs = generate_scenarios(load_env_config(args.env), args.n, args.seed)
     text = "".join(sc.to_json() + "\n" for sc in scs)
     if args.out == "-":
         sys.stdout.write(text)
     else:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
         Path(args.out).write_text(text)
     return 0
 
 
-command("scenarios", "write reproducible scenarios as JSON Lines")((_scenarios_args, _scenarios_run))
+command("scenarios", "write reproducible scenarios as JSON Lines",
+        "fieldste scenarios --env env1 --n 1000 --seed 0 --out scenarios/env1.jsonl")(
+    (_scenarios_args, _scenarios_run))
 
 
 # ------------------------------------------------------------------------------------------------ evaluate
 def _evaluate_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--env", default="env1", help=f"one of {list(ENV_NAMES)} or a YAML config path")
     p.add_argument("--policy", default="infotaxis", help="infotaxis, entrotaxis, or onnx:PATH")
-    p.add_argument("--episodes", type=int, default=100)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--scenarios", default=None, help="JSON Lines scenario file instead of drawing from --seed")
-    p.add_argument("--workers", type=int, default=1)
-    p.add_argument("--headings", type=int, default=None, help="candidate headings (information policies)")
-    p.add_argument("--json", default=None, help="write the summary JSON here")
-    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--episodes", type=int, default=None,
+                   help="episodes (default: 100 drawn from --seed; with --scenarios, the whole file; fewer runs "
+                        "its first lines, more than it holds is an error)")
+    p.add_argument("--seed", type=int, default=0, help="scenario draw and filter randomness")
+    p.add_argument("--scenarios", default=None, metavar="FILE",
+                   help="JSON Lines scenario file instead of drawing from --seed, or a shipped benchmark name "
+                        "(park2022: Park et al. 2022's 1000 test scenarios)")
+    p.add_argument("--workers", type=int, default=1, help="processes (the JSON does not depend on it)")
+    p.add_argument("--headings", type=int, default=None,
+                   help="candidate headings of the information policies (>= 1; default: 8)")
+    p.add_argument("--json", default=None, metavar="FILE", help="write the summary JSON here (folders created)")
+    p.add_argument("--png", default=None, metavar="FILE",
+                   help="draw success rate and MTD with 95 %% intervals and the histograms of steps and final "
+                        "error to FILE (needs the plot extra)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
 
 
 def _evaluate_run(args: argparse.Namespace) -> int:
-    from fieldste.evaluate import evaluate, format_table, load_scenarios_for
-    if args.episodes < 1:
-        raise ConfigError(f"--episodes must be >= 1, got {args.episodes}")
+    from fieldste.config import load_env_config
+    from fieldste.evaluate import PAPER_TABLE_IV, evaluate, format_table, load_scenarios_for
+    _positive("--workers", args.workers)
+    if args.headings is not None:
+        _positive("--headings", args.headings)
+    if args.png:
+        from mission.plot import _mpl
+        _mpl()                                        # no matplotlib: say so before the run, not after it
     scs = load_scenarios_for(args.env, args.episodes, args.seed, args.scenarios)
-    kwargs = {"n_headings": args.headings} if args.headings else {}
+    kwargs = {"n_headings": args.headings} if args.headings is not None else {}
     summary = evaluate(args.env, args.policy, scs, args.seed, workers=args.workers, policy_kwargs=kwargs,
                        progress=not args.no_progress)
     if args.scenarios:
@@ -78,10 +117,20 @@ def _evaluate_run(args: argparse.Namespace) -> int:
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(summary, indent=1) + "\n")
+    if args.png:
+        from mission.plot import save_evaluation_png
+        col = {"env1": 0, "env2": 2}.get(summary["env"])
+        ref = PAPER_TABLE_IV.get(summary["policy"])
+        paper = {} if ref is None or col is None else {f"{summary['policy']} ({summary['env']})": ref[col:col + 2]}
+        p = save_evaluation_png([summary], args.png, paper=paper,
+                                success_radius_m=load_env_config(args.env).success_radius_m)
+        print(f"figure written to {p}")
     return 0
 
 
-command("evaluate", "evaluate a policy over many episodes (Table IV columns)")((_evaluate_args, _evaluate_run))
+command("evaluate", "evaluate a policy over many episodes (Table IV columns)",
+        "fieldste evaluate --env env1 --policy infotaxis --episodes 200 --seed 0 --workers 2 --json out/e.json "
+        "--png out/e.png")((_evaluate_args, _evaluate_run))
 
 
 # ------------------------------------------------------------------------------------------------ monitor
@@ -105,7 +154,8 @@ def _monitor_run(args: argparse.Namespace) -> int:
     return run(args)
 
 
-command("monitor", "live view of robots' telemetry over Zenoh (dashboard, PNG map)")((_monitor_args, _monitor_run))
+command("monitor", "live view of robots' telemetry over Zenoh (dashboard, PNG map)",
+        "fieldste monitor --connect tcp/192.168.1.20:7448 --png map.png")((_monitor_args, _monitor_run))
 
 
 # ------------------------------------------------------------------------------------------------ demo
@@ -119,8 +169,8 @@ def _demo_run(args: argparse.Namespace) -> int:
     return run_cli(args)
 
 
-command("demo", "a headless simulated mission on the embedded lab config (--hil: real drivers on emulators)")(
-    (_demo_args, _demo_run))
+command("demo", "a headless simulated mission on the embedded lab config (--hil: real drivers on emulators)",
+        "fieldste demo --seed 3 --out runs/demo-seed3")((_demo_args, _demo_run))
 
 
 # ------------------------------------------------------------------------------------------------ mission
@@ -174,7 +224,8 @@ def _mission_run(args: argparse.Namespace) -> int:
     return 0 if result.reason in ("converged", "step_limit") else 1
 
 
-command("mission", "run (or --resume, or --check) a mission from a config")((_mission_args, _mission_run))
+command("mission", "run (or --resume, or --check) a mission from a config",
+        "fieldste mission --check --config deploy/lab-limo.yaml")((_mission_args, _mission_run))
 
 
 # ------------------------------------------------------------------------------------------------ replay
@@ -193,23 +244,55 @@ def _replay_run(args: argparse.Namespace) -> int:
     return run_cli(args)
 
 
-command("replay", "recompute the estimate from a mission log and check it matches")((_replay_args, _replay_run))
+command("replay", "recompute the estimate from a mission log and check it matches (--png: draw it)",
+        "fieldste replay runs/demo-seed3/mission.jsonl --png runs/demo-seed3/replay.png")((_replay_args, _replay_run))
+
+
+# ------------------------------------------------------------------------------------------------ config
+def _config_args(p: argparse.ArgumentParser) -> None:
+    g = p.add_mutually_exclusive_group(required=True)
+    g.add_argument("--defaults", action="store_true",
+                   help="print the mission config with every key at its default, as commented YAML")
+    g.add_argument("--markdown", action="store_true",
+                   help="print the configuration reference (docs/config.md) generated from the dataclasses")
+
+
+def _config_run(args: argparse.Namespace) -> int:
+    from mission.config_reference import defaults_yaml, reference_markdown
+    sys.stdout.write(defaults_yaml() if args.defaults else reference_markdown())
+    return 0
+
+
+command("config", "print the mission config's defaults as commented YAML, or the configuration reference",
+        "fieldste config --defaults > my-mission.yaml")((_config_args, _config_run))
 
 
 # ------------------------------------------------------------------------------------------------ main
+def version_text() -> str:
+    import platform
+
+    from mission.log import software_version
+    return f"fieldste {software_version()} (Python {platform.python_version()})"
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="fieldste", description="Gas source term estimation field controller")
+    parser = argparse.ArgumentParser(prog="fieldste", description="Gas source term estimation field controller",
+                                     formatter_class=HelpFormatter, epilog="example: fieldste demo")
+    parser.add_argument("--version", action="version", version=version_text())
     sub = parser.add_subparsers(dest="command", required=True)
     for name, (help_text, add_args, _) in COMMANDS.items():
-        add_args(sub.add_parser(name, help=help_text, description=help_text))
+        example = EXAMPLES.get(name)
+        add_args(sub.add_parser(name, help=help_text, description=help_text, formatter_class=HelpFormatter,
+                                epilog=f"example:\n  {example}\n" if example else None))
     return parser
 
 
 def main(argv: Optional[List[str]] = None) -> int:
+    from mission.plot import PlotUnavailable
     args = build_parser().parse_args(argv)
     try:
         return COMMANDS[args.command][2](args)
-    except (ConfigError, ScenarioError, ValueError, FileNotFoundError) as exc:
+    except (ConfigError, ScenarioError, ValueError, FileNotFoundError, PlotUnavailable) as exc:
         print(f"fieldste {args.command}: error: {exc}", file=sys.stderr)
         return 2
 

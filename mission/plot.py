@@ -293,12 +293,11 @@ def save_evaluation_png(summaries: Sequence[Dict], path: str | Path,
     if not summaries:
         raise ValueError("no evaluation summary to draw")
     figure = new_figure(12.0, 8.0)
-    gs = figure.add_gridspec(2, 2, left=0.08, right=0.98, bottom=0.08, top=0.9, hspace=0.38, wspace=0.25)
-    ax_sr, ax_mtd = figure.add_subplot(gs[0, 0]), figure.add_subplot(gs[0, 1])
-    ax_steps, ax_err = figure.add_subplot(gs[1, 0]), figure.add_subplot(gs[1, 1])
+    figure.set_layout_engine("constrained")
+    (ax_sr, ax_mtd), (ax_steps, ax_err) = figure.subplots(2, 2)
     seeds = sorted({str(s.get("seed")) for s in summaries})
     figure.suptitle(f"fieldste evaluate: {', '.join(sorted({s['env'] for s in summaries}))}, "
-                    f"{', '.join(str(s['episodes']) for s in summaries)} episodes, seed {', '.join(seeds)}"
+                    f"{' / '.join(str(s['episodes']) for s in summaries)} episodes, seed {', '.join(seeds)}"
                     + (f"; scenarios {summaries[0]['scenarios_file']}" if summaries[0].get("scenarios_file")
                        else ""), fontsize=12)
     labels = [_label(s) for s in summaries]
@@ -320,10 +319,10 @@ def save_evaluation_png(summaries: Sequence[Dict], path: str | Path,
                             ha="center", fontsize=9)
         ref = (paper or {}).get(_label(s))
         if ref is not None:
-            ax_sr.plot([ref[0]], [y], "D", mfc="none", mec="black", ms=8,
-                       label="paper, Table IV" if y == ypos[0] else None)
-            ax_mtd.plot([ref[1]], [y], "D", mfc="none", mec="black", ms=8,
-                        label="paper, Table IV" if y == ypos[0] else None)
+            own = " (on its own scenarios)" if s.get("scenarios_file") else ""
+            for ax, v in ((ax_sr, ref[0]), (ax_mtd, ref[1])):
+                ax.plot([v], [y], "D", mfc="none", mec="black", ms=8,
+                        label=f"paper, Table IV{own}" if y == ypos[0] else None)
     for ax, what in ((ax_sr, "success rate (%), 95 % Wilson interval"),
                      (ax_mtd, "mean travel distance of successes (m), 95 % interval")):
         ax.set_yticks(ypos)
@@ -342,22 +341,31 @@ def save_evaluation_png(summaries: Sequence[Dict], path: str | Path,
     err_all = np.array([d["error_m"] for s in summaries for d in s["episodes_detail"]], float)
     err_all = err_all[np.isfinite(err_all) & (err_all > 0)]
     e_lo = 10 ** math.floor(math.log10(err_all.min())) if err_all.size else 1e-3
-    e_hi = 10 ** math.ceil(math.log10(err_all.max())) if err_all.size else 10.0
+    e_hi = 10 ** math.ceil(math.log10(max(err_all.max() if err_all.size else 10.0, 2.0 * (success_radius_m or 0))))
     ebins = np.logspace(math.log10(e_lo), math.log10(max(e_hi, e_lo * 10)), 41)
-    for s, col in zip(summaries, colours):
-        det = s["episodes_detail"]
-        ax_steps.hist([d["steps"] for d in det], bins=bins, histtype="step", lw=1.8, color=col, label=_label(s))
-        errs = np.clip([d["error_m"] for d in det], ebins[0], ebins[-1])
-        ax_err.hist(errs, bins=ebins, histtype="step", lw=1.8, color=col, label=_label(s))
+    if len(summaries) == 1:           # one policy: successes and failures stacked
+        det = summaries[0]["episodes_detail"]
+        groups = [[d for d in det if d["success"]], [d for d in det if not d["success"]]]
+        names = [f"successes ({len(groups[0])})", f"failures ({len(groups[1])})"]
+        for ax, key, b in ((ax_steps, "steps", bins), (ax_err, "error_m", ebins)):
+            ax.hist([np.clip([d[key] for d in g], b[0], b[-1]) for g in groups], bins=b, stacked=True,
+                    color=["C0", "C3"], label=names)
+    else:
+        for s, col in zip(summaries, colours):
+            det = s["episodes_detail"]
+            ax_steps.hist([d["steps"] for d in det], bins=bins, histtype="step", lw=1.8, color=col,
+                          label=_label(s))
+            errs = np.clip([d["error_m"] for d in det], ebins[0], ebins[-1])
+            ax_err.hist(errs, bins=ebins, histtype="step", lw=1.8, color=col, label=_label(s))
     if success_radius_m:
         ax_err.axvline(success_radius_m, color="black", ls="--", lw=1.0, label=f"success radius {success_radius_m:g} m")
     ax_steps.set_xlabel("steps per episode")
     ax_steps.set_ylabel("episodes")
-    ax_steps.set_title("steps (all episodes)", fontsize=10)
+    ax_steps.set_title("steps per episode (all episodes; a failure ends early or at the step limit)", fontsize=10)
     ax_err.set_xscale("log")
     ax_err.set_xlabel("final error |estimate - source| (m, log scale)")
     ax_err.set_ylabel("episodes")
-    ax_err.set_title("final error (all episodes)", fontsize=10)
+    ax_err.set_title("final error of the estimate (all episodes; clipped to the axis)", fontsize=10)
     for ax in (ax_steps, ax_err):
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=8)

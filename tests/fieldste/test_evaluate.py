@@ -40,12 +40,14 @@ def test_same_seed_gives_the_same_json_with_any_number_of_workers(tmp_path):
     assert _strip_timing(a) == _strip_timing(b)
 
 
-def test_a_scenario_file_replaces_the_seed(tmp_path):
+def test_a_scenario_file_replaces_the_seed_and_runs_whole(tmp_path):
     sc = tmp_path / "s.jsonl"
-    assert main(["scenarios", "--env", "env1", "--n", "2", "--seed", "9", "--out", str(sc)]) == 0
-    d = _run(tmp_path, "c.json", "--scenarios", str(sc))
+    assert main(["scenarios", "--env", "env1", "--n", "3", "--seed", "9", "--out", str(sc)]) == 0
+    out = tmp_path / "c.json"
+    assert main(["evaluate", "--env", "env1", "--scenarios", str(sc), "--json", str(out), "--no-progress"]) == 0
+    d = json.loads(out.read_text())
     lines = [json.loads(x) for x in sc.read_text().splitlines()]
-    assert [e["scenario"] for e in d["episodes_detail"]] == lines
+    assert d["episodes"] == 3 and [e["scenario"] for e in d["episodes_detail"]] == lines
 
 
 def test_bad_scenario_file_is_a_clear_error(tmp_path, capsys):

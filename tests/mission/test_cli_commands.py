@@ -1,0 +1,120 @@
+"""The CLI says what it does: evaluate, scenarios, replay, config, --version and --help (issue 10)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import pytest
+
+from fieldste.benchmarks import scenario_file
+from mission.cli import COMMANDS, EXAMPLES, HelpFormatter, build_parser, main
+from mission.log import MissionLog, read_log
+from mission.plot import read_png_size
+
+
+def _scenarios(tmp_path, n=3, seed=9):
+    sc = tmp_path / "s.jsonl"
+    assert main(["scenarios", "--env", "env1", "--n", str(n), "--seed", str(seed), "--out", str(sc)]) == 0
+    return sc
+
+
+def test_evaluate_with_more_episodes_than_the_scenario_file_holds_is_an_error(tmp_path, capsys):
+    sc = _scenarios(tmp_path, n=2)
+    assert main(["evaluate", "--env", "env1", "--scenarios", str(sc), "--episodes", "3", "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "--episodes 3 is more than the 2 scenarios in" in err and str(sc) in err
+
+
+def test_evaluate_with_fewer_episodes_runs_the_first_lines_and_keeps_the_paper_row(tmp_path, capsys):
+    sc = _scenarios(tmp_path, n=3)
+    out = tmp_path / "e.json"
+    assert main(["evaluate", "--env", "env1", "--scenarios", str(sc), "--episodes", "1", "--json", str(out),
+                 "--no-progress"]) == 0
+    text = capsys.readouterr().out
+    assert json.loads(out.read_text())["episodes"] == 1
+    assert "infotaxis (paper, Table IV on its own scenarios)" in text
+
+
+@pytest.mark.parametrize("flag, value", [("--headings", "0"), ("--headings", "-2"), ("--episodes", "0"),
+                                         ("--workers", "0")])
+def test_evaluate_refuses_non_positive_counts(flag, value, capsys):
+    assert main(["evaluate", "--env", "env1", flag, value, "--no-progress"]) == 2
+    assert f"{flag} must be >= 1, got {value}" in capsys.readouterr().err
+
+
+def test_evaluate_names_the_shipped_park2022_benchmark(tmp_path, capsys):
+    assert main(["evaluate", "--env", "env1", "--scenarios", "park2022", "--episodes", "1001", "--no-progress"]) == 2
+    assert f"more than the 1000 scenarios in {scenario_file('park2022')}" in capsys.readouterr().err
+    out = tmp_path / "p.json"
+    assert main(["evaluate", "--env", "env1", "--scenarios", "park2022", "--episodes", "1", "--json", str(out),
+                 "--no-progress"]) == 0
+    d = json.loads(out.read_text())
+    first = json.loads(scenario_file("park2022").read_text().splitlines()[0])
+    assert d["scenarios_file"] == "park2022" and d["episodes_detail"][0]["scenario"] == first
+
+
+def test_evaluate_png_draws_the_rates_and_histograms(tmp_path, capsys):
+    png = tmp_path / "fig" / "e.png"
+    assert main(["evaluate", "--env", "env1", "--episodes", "4", "--seed", "1", "--png", str(png),
+                 "--no-progress"]) == 0
+    assert f"figure written to {png}" in capsys.readouterr().out
+    assert read_png_size(png.read_bytes()) == (1200, 800)
+
+
+@pytest.mark.parametrize("n", ["-3", "-5", "0"])
+def test_scenarios_refuses_a_count_below_one_and_writes_nothing(tmp_path, n, capsys):
+    out = tmp_path / "s.jsonl"
+    assert main(["scenarios", "--n", n, "--out", str(out)]) == 2
+    assert f"--n must be >= 1, got {n}" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_scenarios_out_into_a_missing_folder_creates_it(tmp_path):
+    out = tmp_path / "new" / "deeper" / "s.jsonl"
+    assert main(["scenarios", "--n", "2", "--out", str(out)]) == 0
+    assert len(out.read_text().splitlines()) == 2
+
+
+def test_replay_of_a_log_without_measurements_says_there_is_nothing_to_replay(tmp_path, capsys):
+    demo = tmp_path / "demo"
+    assert main(["demo", "--out", str(demo), "--max-steps", "2"]) == 0
+    contents = read_log(demo / "mission.jsonl")
+    empty = tmp_path / "empty" / "mission.jsonl"
+    with MissionLog(empty) as log:
+        log.write("header", 0.0, **{k: v for k, v in contents.header.items() if k not in ("type", "t_s", "wall")})
+    capsys.readouterr()
+    assert main(["replay", str(empty)]) == 1
+    cap = capsys.readouterr()
+    assert "no measurement in the log, nothing to replay" in cap.err and "MATCH" not in cap.out
+
+
+def test_replay_png_redraws_the_mission_from_its_log(tmp_path, capsys):
+    demo = tmp_path / "demo"
+    assert main(["demo", "--out", str(demo), "--max-steps", "3"]) == 0
+    png = tmp_path / "r.png"
+    assert main(["replay", str(demo / "mission.jsonl"), "--png", str(png), "--plume-range", "0.1", "1000"]) == 0
+    assert "MATCH" in capsys.readouterr().out
+    assert read_png_size(png.read_bytes()) == (1300, 650)
+
+
+def test_version_prints_the_package_version(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["--version"])
+    assert exc.value.code == 0
+    assert capsys.readouterr().out.startswith("fieldste 0.1.0 (Python ")
+
+
+@pytest.mark.parametrize("name", sorted(COMMANDS))
+def test_every_help_shows_defaults_and_one_example(name, capsys):
+    with pytest.raises(SystemExit):
+        main([name, "--help"])
+    text = capsys.readouterr().out
+    assert name in EXAMPLES and f"example:\n  {EXAMPLES[name]}\n" in text
+    assert EXAMPLES[name].startswith(f"fieldste {name} ")
+    sub = next(a for a in build_parser()._actions if a.dest == "command").choices[name]
+    fmt = HelpFormatter(name)
+    for action in sub._actions:
+        d = action.default
+        if action.option_strings and not (d is None or d is False or d is argparse.SUPPRESS):
+            assert "default" in fmt._get_help_string(action), f"{name} {action.option_strings[-1]} hides its default"
