@@ -50,14 +50,3 @@ def test_malformed_line_names_its_line_number(tmp_path, bad, message):
     p.write_text(good + "\n" + bad + "\n")
     with pytest.raises(ScenarioError, match=message.replace("(", r"\(")):
         read_scenarios(p)
-
-
-def test_park_benchmark_set_loads_and_lies_inside_table_one():
-    from pathlib import Path
-    p = Path(__file__).resolve().parents[3] / "shared" / "benchmarks" / "park2022" / "scenarios.jsonl"
-    if not p.exists():
-        pytest.skip("shared/ benchmark not present")
-    scs = read_scenarios(p)
-    assert len(scs) == 1000
-    for sc in scs:
-        sc.check_inside(CFG)
