@@ -5,9 +5,19 @@
   liveliness token. :meth:`MonitorModel.snapshot` returns frozen :class:`RobotView` records.
 - :class:`Monitor` subscribes a session to ``fieldste/<robot|*>/**`` and to the liveliness tokens and feeds a
   model from the zenoh callbacks.
-- :func:`render_snapshot` (pure) is the terminal dashboard's text; :func:`render_map` draws trajectory, belief
-  points, estimate (with its std_xy circle) and current pose of every robot as an RGB array and
-  :func:`write_map_png` writes it as PNG (with :func:`mission.plot.write_png`).
+- :func:`render_snapshot` (pure) is the terminal dashboard's text; :func:`map_figure` draws trajectory, belief
+  points, estimate (with its std_xy circle) and current pose of every robot with matplotlib (mission/plot.py,
+  the ``plot`` extra) and :func:`write_map_png` writes it as PNG.
+
+Telemetry is checked on receipt (:func:`check_plausible`): a non-finite or implausible value (a pose more than
+:data:`MAX_COORD_M` from the origin or :data:`MAX_OUTSIDE_M` outside the published area, an area with a NaN or
+wider than :data:`MAX_AREA_M`, a CO2 reading outside the SCD30's 0-40,000 ppm) is kept as the latest value but
+flagged, shown as IMPLAUSIBLE on the dashboard, and never drawn nor added to the trajectory. So the map's
+bounds stay finite and small, and drawing costs the same whatever the values: at most :data:`MAX_DRAWN_POINTS`
+trajectory points per robot and the belief's :data:`mission.telemetry.MAX_BELIEF_POINTS`.
+
+Samples wait in a ring of :data:`MAX_PENDING` (zenoh's ``RingChannel``) and are folded into the model when a
+snapshot is taken: under a flood the oldest are dropped, never queued, so the view shows the newest state.
 
 The monitor only reads (it declares no publisher), so it works behind ``deploy/zenoh-monitor-acl.json5``.
 """
@@ -17,6 +27,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+import textwrap
 import threading
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,7 +39,7 @@ import zenoh
 from drivers.errors import DriverError
 from drivers.interfaces import Clock, MonotonicClock
 from drivers.zenoh_session import ZenohSessionConfig, open_session, release
-from mission.plot import write_png
+from mission.plot import new_figure, save_png
 from mission.telemetry import (
     ALIVE,
     PREFIX,
@@ -47,7 +58,13 @@ from mission.telemetry import (
 )
 
 MAX_TRAJECTORY = 20000          # points kept per robot (oldest dropped)
+MAX_DRAWN_POINTS = 2000         # trajectory points drawn per robot (evenly thinned, the newest always kept)
 MIN_STEP_M = 1e-3               # a pose closer than this to the last trajectory point is not appended
+MAX_COORD_M = 1e4               # a position further than this from the origin is implausible
+MAX_AREA_M = 1e4                # an area wider or taller than this is implausible
+MAX_OUTSIDE_M = 50.0            # a position further than this outside the published area is implausible
+MAX_CO2_PPM = 40000.0           # the SCD30's range
+MAX_PENDING = 512               # samples waiting to be folded in; under a flood the oldest are dropped
 DEFAULT_CONNECT = "tcp/127.0.0.1:7447"
 CLEAR = "\x1b[H\x1b[2J"
 
@@ -76,6 +93,8 @@ class RobotView:
     received: int
     undecodable: int
     last_error: Optional[str]
+    implausible: Tuple[str, ...] = ()     # why the latest value of a topic is not believed, one line per topic
+    n_implausible: int = 0
 
 
 class _Robot:
@@ -91,13 +110,69 @@ class _Robot:
         self.received = 0
         self.undecodable = 0
         self.last_error: Optional[str] = None
+        self.implausible: Dict[str, str] = {}
+        self.n_implausible = 0
+        self.area: Optional[Tuple[float, float, float, float]] = None   # the last plausible published area
 
     def view(self) -> RobotView:
         g = self.latest.get
         return RobotView(self.robot_id, self.alive, self.alive_changed_s, self.last_msg_s, g("phase"), g("pose"),
                          tuple(self.trajectory), self.travelled_m, g("reading"), self.n_readings, g("estimate"),
                          g("decision"), g("health"), self.received, self.undecodable,
-                         self.last_error)  # type: ignore[arg-type]
+                         self.last_error, tuple(f"{k}: {v}" for k, v in sorted(self.implausible.items())),
+                         self.n_implausible)  # type: ignore[arg-type]
+
+
+def _finite(*vals: float) -> bool:
+    return all(isinstance(v, (int, float)) and math.isfinite(v) for v in vals)
+
+
+def area_problem(area: Optional[Sequence[float]]) -> Optional[str]:
+    """Why a published area ``(x_lo, x_hi, y_lo, y_hi)`` is implausible, or None."""
+    if area is None:
+        return None
+    if len(area) != 4 or not _finite(*area):
+        return f"area {tuple(area)} is not four finite numbers"
+    x0, x1, y0, y1 = area
+    if not (x1 > x0 and y1 > y0):
+        return f"area {tuple(area)} is empty (need x_lo < x_hi, y_lo < y_hi)"
+    if x1 - x0 > MAX_AREA_M or y1 - y0 > MAX_AREA_M or max(abs(v) for v in area) > MAX_COORD_M:
+        return f"area {tuple(area)} is larger than {MAX_AREA_M:g} m or further than {MAX_COORD_M:g} m out"
+    return None
+
+
+def position_problem(x: float, y: float, area: Optional[Tuple[float, float, float, float]]) -> Optional[str]:
+    """Why a position is implausible (non-finite, too far out, far outside the area), or None."""
+    if not _finite(x, y):
+        return f"position ({x}, {y}) is not finite"
+    if max(abs(x), abs(y)) > MAX_COORD_M:
+        return f"position ({x:.6g}, {y:.6g}) is more than {MAX_COORD_M:g} m from the origin"
+    if area is not None:
+        x0, x1, y0, y1 = area
+        out = max(x0 - x, x - x1, y0 - y, y - y1, 0.0)
+        if out > MAX_OUTSIDE_M:
+            return f"position ({x:.6g}, {y:.6g}) is {out:.3g} m outside the area"
+    return None
+
+
+def check_plausible(msg: object, area: Optional[Tuple[float, float, float, float]]) -> Optional[str]:
+    """Why a decoded telemetry message is implausible, or None (``area``: the robot's last plausible area)."""
+    if isinstance(msg, PhaseMsg):
+        return area_problem(msg.area_m)
+    if isinstance(msg, PoseMsg):
+        return position_problem(msg.x_m, msg.y_m, area) or (
+            None if _finite(msg.yaw_rad) else f"yaw {msg.yaw_rad} is not finite")
+    if isinstance(msg, ReadingMsg):
+        if not _finite(msg.co2_ppm) or not 0.0 <= msg.co2_ppm <= MAX_CO2_PPM:
+            return f"CO2 {msg.co2_ppm} ppm is outside the SCD30's 0-{MAX_CO2_PPM:g} ppm"
+        return None
+    if isinstance(msg, EstimateMsg):
+        return position_problem(msg.mean_xyq[0], msg.mean_xyq[1], area) or (
+            None if _finite(msg.std_xy_m) or math.isnan(msg.std_xy_m) else f"std_xy {msg.std_xy_m} is not finite")
+    if isinstance(msg, DecisionMsg):
+        if not _finite(msg.heading_rad, msg.compute_ms) or msg.compute_ms < 0:
+            return f"heading {msg.heading_rad} rad / compute {msg.compute_ms} ms is not plausible"
+    return None
 
 
 class MonitorModel:
@@ -141,9 +216,17 @@ class MonitorModel:
             r.received += 1
             r.last_msg_s = now_s
             r.latest[topic] = msg
+            why = check_plausible(msg, r.area)
+            if why is not None:
+                r.implausible[topic] = why
+                r.n_implausible += 1
+                return
+            r.implausible.pop(topic, None)
+            if isinstance(msg, PhaseMsg) and msg.area_m is not None:
+                r.area = msg.area_m
             if topic == "reading":
                 r.n_readings += 1
-            elif isinstance(msg, PoseMsg) and math.isfinite(msg.x_m) and math.isfinite(msg.y_m):
+            elif isinstance(msg, PoseMsg):
                 p = (msg.x_m, msg.y_m)
                 if r.trajectory:
                     d = math.hypot(p[0] - r.trajectory[-1][0], p[1] - r.trajectory[-1][1])
@@ -185,21 +268,32 @@ class Monitor:
         self._owns = isinstance(session, ZenohSessionConfig)
         self._session: Optional[zenoh.Session] = open_session(session) if self._owns else session  # type: ignore
         self._subs: list = []
+        self._ring = None
+        self._drain_lock = threading.Lock()
         try:
             self._subs.append(self._session.liveliness().declare_subscriber(  # type: ignore[union-attr]
                 f"{PREFIX}/{self.model.robot}/{ALIVE}", self._on_token, history=True))
-            self._subs.append(self._session.declare_subscriber(  # type: ignore[union-attr]
-                subscription_key(self.model.robot), self._on_sample))
+            self._ring = self._session.declare_subscriber(  # type: ignore[union-attr]
+                subscription_key(self.model.robot), zenoh.handlers.RingChannel(MAX_PENDING))
+            self._subs.append(self._ring)
         except BaseException:
             self.close()
             raise
 
-    def _on_sample(self, sample: zenoh.Sample) -> None:
-        try:
-            if sample.kind == zenoh.SampleKind.PUT:
-                self.model.on_sample(str(sample.key_expr), sample.payload.to_bytes(), self.clock.now())
-        except Exception:  # pragma: no cover - never raise into zenoh
-            pass
+    def poll(self) -> int:
+        """Fold the waiting samples into the model (the newest :data:`MAX_PENDING`; older ones were dropped by
+        the ring). Returns how many were folded in."""
+        n = 0
+        with self._drain_lock:
+            ring = self._ring
+            while ring is not None:
+                sample = ring.try_recv()
+                if sample is None:
+                    break
+                n += 1
+                if sample.kind == zenoh.SampleKind.PUT:
+                    self.model.on_sample(str(sample.key_expr), sample.payload.to_bytes(), self.clock.now())
+        return n
 
     def _on_token(self, sample: zenoh.Sample) -> None:
         try:
@@ -208,10 +302,14 @@ class Monitor:
             pass
 
     def snapshot(self) -> Dict[str, RobotView]:
+        """Fold in what arrived (:meth:`poll`) and return the views."""
+        self.poll()
         return self.model.snapshot()
 
     def close(self) -> None:
         """Undeclare the subscribers; close the session if this object opened it. Idempotent."""
+        with self._drain_lock:
+            self._ring = None
         subs, self._subs = self._subs, []
         sess, self._session = self._session, None
         release(subs, sess, close_session=self._owns)
@@ -251,21 +349,23 @@ def _robot_lines(v: RobotView, now_s: Optional[float]) -> List[str]:
             head += f"  ({v.phase.reason})"
     head += f"  last message{_ago(v.last_msg_s, now_s) or (' -' if v.last_msg_s is None else '')}"
     lines = [head]
+    flag = {line.split(":", 1)[0]: "  IMPLAUSIBLE" for line in v.implausible}
     if v.pose is not None:
         p = v.pose
         lines.append(f"  pose      x {_f(p.x_m)} m  y {_f(p.y_m)} m  yaw {_f(math.degrees(p.yaw_rad), '.1f')} deg"
-                     f"   trajectory {len(v.trajectory_xy_m)} pts, {v.travelled_m:.2f} m")
+                     f"{flag.get('pose', '')}   trajectory {len(v.trajectory_xy_m)} pts, {v.travelled_m:.2f} m")
     if v.reading is not None:
         r = v.reading
         lines.append(f"  reading   {_f(r.co2_ppm, '.1f')} ppm (background {_f(r.background_ppm, '.1f')}) -> "
                      f"{_f(r.concentration_mg_m3, '.4g')} mg/m^3 at ({_f(r.x_m)}, {_f(r.y_m)})"
-                     f"   {v.n_readings} reading(s)")
+                     f"{flag.get('reading', '')}   {v.n_readings} reading(s)")
     if v.estimate is not None:
         e = v.estimate
         lines.append(f"  estimate  x {_f(e.mean_xyq[0])} y {_f(e.mean_xyq[1])} q {_f(e.mean_xyq[2], '.3g')}"
                      f"  std {_f(e.std_xyq[0])}/{_f(e.std_xyq[1])}/{_f(e.std_xyq[2], '.3g')}"
                      f"  std_xy {_f(e.std_xy_m)} m  {'CONVERGED' if e.converged else 'searching'}"
-                     f"  belief {len(e.belief_xyq)} of {e.n_particles} particles, n_eff {_f(e.n_eff, '.0f')}")
+                     f"  belief {len(e.belief_xyq)} of {e.n_particles} particles, n_eff {_f(e.n_eff, '.0f')}"
+                     + flag.get("estimate", ""))
     if v.decision is not None:
         d = v.decision
         lines.append(f"  decision  step {d.step}  heading {_f(math.degrees(d.heading_rad), '.1f')} deg"
@@ -276,6 +376,8 @@ def _robot_lines(v: RobotView, now_s: Optional[float]) -> List[str]:
         drv = " ".join(f"{k}={s}" for k, s in sorted(h.drivers.items()))
         lines.append(f"  health    {h.level.upper()}  [{', '.join(h.conditions) or 'no conditions'}]"
                      + (f"  drivers: {drv}" if drv else ""))
+    for why in v.implausible:
+        lines.append(f"  ! IMPLAUSIBLE {why} (shown, not drawn)")
     if v.undecodable:
         lines.append(f"  ! {v.undecodable} undecodable sample(s), last: {v.last_error}")
     return lines
@@ -294,26 +396,59 @@ def render_snapshot(view: Union[Mapping[str, RobotView], RobotView], now_s: Opti
 
 
 # ---------------------------------------------------------------------------------------------------------------
-# The map picture
-# Written with mission/plot.py's PNG writer; the canvas here takes any bounds and several robots.
-
-_PALETTE = ((31, 119, 180), (214, 39, 40), (44, 160, 44), (148, 103, 189), (255, 127, 14), (23, 190, 207))
+# The map picture (matplotlib, mission/plot.py). Only plausible values reach it (see check_plausible), so the
+# bounds are finite and at most MAX_AREA_M + 2 * MAX_OUTSIDE_M wide, and the points drawn are bounded.
 
 
-def _bounds(views: Mapping[str, RobotView], area_m: Optional[Sequence[float]]) -> Tuple[float, float, float, float]:
-    if area_m is not None:
+def _bad(v: RobotView, topic: str) -> bool:
+    return any(line.startswith(topic + ":") for line in v.implausible)
+
+
+def _area_of(v: RobotView) -> Optional[Tuple[float, float, float, float]]:
+    if v.phase is not None and v.phase.area_m is not None and not _bad(v, "phase"):
+        return v.phase.area_m
+    return None
+
+
+MAX_BELIEF_DRAWN = 1024
+
+
+def _belief_points(v: RobotView, area) -> np.ndarray:
+    if v.estimate is None or not v.estimate.belief_xyq:
+        return np.zeros((0, 2))
+    pts = np.asarray([p[:2] for p in v.estimate.belief_xyq[:MAX_BELIEF_DRAWN]], float).reshape(-1, 2)
+    ok = np.array([position_problem(x, y, area) is None for x, y in pts], bool)
+    return pts[ok] if len(pts) else pts
+
+
+def thin(points: Sequence[Tuple[float, float]], n: int = MAX_DRAWN_POINTS) -> np.ndarray:
+    """At most ``n`` of ``points``, evenly spaced, the first and the newest always kept."""
+    pts = np.asarray(points, float).reshape(-1, 2)
+    if len(pts) <= n:
+        return pts
+    return pts[np.linspace(0, len(pts) - 1, n).round().astype(int)]
+
+
+def map_bounds(views: Mapping[str, RobotView], area_m: Optional[Sequence[float]] = None
+               ) -> Tuple[float, float, float, float]:
+    """``(x_lo, x_hi, y_lo, y_hi)`` of the map: ``area_m``, else the first robot's published area, else the
+    plausible data's extent (0.5 m margin), else the unit square."""
+    if area_m is not None and area_problem(tuple(area_m)) is None:
         return tuple(float(v) for v in area_m)  # type: ignore[return-value]
     for v in views.values():
-        if v.phase is not None and v.phase.area_m is not None:
-            return v.phase.area_m
+        a = _area_of(v)
+        if a is not None:
+            return a
     xs: List[float] = []
     ys: List[float] = []
     for v in views.values():
-        pts = list(v.trajectory_xy_m)
-        if v.estimate is not None:
-            pts += [(p[0], p[1]) for p in v.estimate.belief_xyq] + [v.estimate.mean_xyq[:2]]
+        pts = list(v.trajectory_xy_m) + [tuple(p) for p in _belief_points(v, None)]
+        if v.pose is not None and not _bad(v, "pose"):
+            pts.append((v.pose.x_m, v.pose.y_m))
+        if v.estimate is not None and not _bad(v, "estimate"):
+            pts.append(tuple(v.estimate.mean_xyq[:2]))
         for x, y in pts:
-            if math.isfinite(x) and math.isfinite(y):
+            if position_problem(x, y, None) is None:
                 xs.append(x)
                 ys.append(y)
     if not xs:
@@ -321,83 +456,75 @@ def _bounds(views: Mapping[str, RobotView], area_m: Optional[Sequence[float]]) -
     return (min(xs) - 0.5, max(xs) + 0.5, min(ys) - 0.5, max(ys) + 0.5)
 
 
-class _Canvas:
-    def __init__(self, bounds: Tuple[float, float, float, float], size_px: int, margin_px: int = 12):
-        x0, x1, y0, y1 = bounds
-        span = max(x1 - x0, y1 - y0, 1e-6)
-        self.x0, self.y0 = x0 - (span - (x1 - x0)) / 2, y0 - (span - (y1 - y0)) / 2
-        self.scale = (size_px - 2 * margin_px) / span
-        self.m = margin_px
-        self.n = size_px
-        self.img = np.full((size_px, size_px, 3), 255, np.uint8)
-
-    def px(self, x: float, y: float) -> Tuple[int, int]:
-        """Area (x, y) -> (column, row), y up."""
-        return (int(round(self.m + (x - self.x0) * self.scale)),
-                int(round(self.n - 1 - self.m - (y - self.y0) * self.scale)))
-
-    def dot(self, c: int, r: int, color: Sequence[int], rad: int = 0) -> None:
-        r0, r1, c0, c1 = max(r - rad, 0), min(r + rad + 1, self.n), max(c - rad, 0), min(c + rad + 1, self.n)
-        if r0 < r1 and c0 < c1:
-            rr, cc = np.mgrid[r0:r1, c0:c1]
-            mask = (rr - r) ** 2 + (cc - c) ** 2 <= rad * rad + rad
-            self.img[rr[mask], cc[mask]] = color
-
-    def line(self, a: Tuple[int, int], b: Tuple[int, int], color: Sequence[int], width: int = 0) -> None:
-        n = max(abs(b[0] - a[0]), abs(b[1] - a[1]), 1)
-        for t in np.linspace(0.0, 1.0, n + 1):
-            self.dot(int(round(a[0] + t * (b[0] - a[0]))), int(round(a[1] + t * (b[1] - a[1]))), color, width)
-
-    def circle(self, center: Tuple[int, int], rad_px: float, color: Sequence[int]) -> None:
-        n = max(16, int(2 * math.pi * rad_px))
-        for a in np.linspace(0.0, 2 * math.pi, n, endpoint=False):
-            self.dot(int(round(center[0] + rad_px * math.cos(a))), int(round(center[1] + rad_px * math.sin(a))),
-                     color)
-
-
-def render_map(views: Mapping[str, RobotView], size_px: int = 480,
-               area_m: Optional[Sequence[float]] = None) -> np.ndarray:
-    """An RGB ``(size_px, size_px, 3)`` uint8 map: 1 m grid and search area (``area_m`` = (x_lo, x_hi, y_lo,
-    y_hi), else the one the robots published, else the data's extent), then per robot in its colour the belief
-    points, the trajectory, the current pose with a heading tick, and the estimate (black cross, std_xy circle)."""
-    cv = _Canvas(_bounds(views, area_m), int(size_px))
-    x0, x1, y0, y1 = _bounds(views, area_m)
-    for gx in range(int(math.ceil(x0)), int(math.floor(x1)) + 1):
-        cv.line(cv.px(gx, y0), cv.px(gx, y1), (225, 225, 225))
-    for gy in range(int(math.ceil(y0)), int(math.floor(y1)) + 1):
-        cv.line(cv.px(x0, gy), cv.px(x1, gy), (225, 225, 225))
-    corners = [cv.px(x0, y0), cv.px(x1, y0), cv.px(x1, y1), cv.px(x0, y1)]
-    for i in range(4):
-        cv.line(corners[i], corners[(i + 1) % 4], (120, 120, 120))
+def map_figure(views: Mapping[str, RobotView], size_px: int = 480, area_m: Optional[Sequence[float]] = None,
+               now_s: Optional[float] = None):
+    """The map as a matplotlib Figure of ``size_px`` x ``size_px``: the area (``area_m`` = (x_lo, x_hi, y_lo,
+    y_hi), else the one the robots published, else the data's extent) in metres, then per robot in its colour
+    the belief points, the trajectory, the current pose with a heading tick, and the estimate (cross, std_xy
+    circle); implausible values are listed under the map, not drawn."""
+    from matplotlib.patches import Circle, Rectangle
+    size_in = max(int(size_px), 64) / 100.0
+    fig = new_figure(size_in, size_in)
+    if size_px >= 320:                  # smaller: no room for the layout engine's margins
+        fig.set_layout_engine("constrained")
+    else:
+        fig.subplots_adjust(left=0.2, right=0.96, bottom=0.16, top=0.9)
+    notes = [f"{rid} IMPLAUSIBLE {why}" for rid in sorted(views) for why in views[rid].implausible]
+    if notes:
+        ax, nx = fig.subplots(2, 1, gridspec_kw={"height_ratios": [1.0, 0.06 + 0.035 * min(len(notes), 6)]})
+        nx.axis("off")
+        more = f"\n... and {len(notes) - 6} more" if len(notes) > 6 else ""
+        nx.text(0.0, 1.0, "\n".join(textwrap.shorten(n, 95) for n in notes[:6]) + more, transform=nx.transAxes,
+                fontsize=6.5, color="darkred", va="top", ha="left")
+    else:
+        ax = fig.add_subplot(1, 1, 1)
+    x0, x1, y0, y1 = map_bounds(views, area_m)
+    span = max(x1 - x0, y1 - y0)
+    ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, ec="0.4", lw=1.2))
     for i, rid in enumerate(sorted(views)):
         v = views[rid]
-        color = _PALETTE[i % len(_PALETTE)]
-        light = tuple(int(255 - (255 - c) * 0.45) for c in color)
-        if v.estimate is not None:
-            for p in v.estimate.belief_xyq:
-                if math.isfinite(p[0]) and math.isfinite(p[1]):
-                    cv.dot(*cv.px(p[0], p[1]), light, 2)
-        pts = [cv.px(x, y) for x, y in v.trajectory_xy_m]
-        for a, b in zip(pts, pts[1:]):
-            cv.line(a, b, color, 1)
-        if v.pose is not None and math.isfinite(v.pose.x_m) and math.isfinite(v.pose.y_m):
-            c = cv.px(v.pose.x_m, v.pose.y_m)
-            tip = cv.px(v.pose.x_m + 0.3 * math.cos(v.pose.yaw_rad), v.pose.y_m + 0.3 * math.sin(v.pose.yaw_rad))
-            cv.line(c, tip, color, 1)
-            cv.dot(*c, color, 4)
-        if v.estimate is not None and all(math.isfinite(u) for u in v.estimate.mean_xyq[:2]):
-            c = cv.px(v.estimate.mean_xyq[0], v.estimate.mean_xyq[1])
-            cv.line((c[0] - 6, c[1] - 6), (c[0] + 6, c[1] + 6), (0, 0, 0), 1)
-            cv.line((c[0] - 6, c[1] + 6), (c[0] + 6, c[1] - 6), (0, 0, 0), 1)
-            if math.isfinite(v.estimate.std_xy_m) and v.estimate.std_xy_m > 0:
-                cv.circle(c, v.estimate.std_xy_m * cv.scale, (0, 0, 0))
-    return cv.img
+        color = f"C{i % 10}"
+        area = _area_of(v)
+        bel = _belief_points(v, area)
+        if len(bel):
+            ax.scatter(bel[:, 0], bel[:, 1], s=6, color=color, alpha=0.3, lw=0)
+        traj = thin(v.trajectory_xy_m)
+        if len(traj):
+            ax.plot(traj[:, 0], traj[:, 1], "-", color=color, lw=1.5)
+        label = rid + ("" if v.alive is not False else " (LOST)")
+        if v.pose is not None and not _bad(v, "pose"):
+            p = v.pose
+            tick = 0.06 * span
+            ax.plot([p.x_m, p.x_m + tick * math.cos(p.yaw_rad)], [p.y_m, p.y_m + tick * math.sin(p.yaw_rad)],
+                    "-", color=color, lw=2)
+            ax.plot([p.x_m], [p.y_m], "o", color=color, ms=8, mec="black", mew=0.6, label=label)
+        else:
+            ax.plot([], [], "o", color=color, ms=8, label=label + " (no plausible pose)")
+        if v.estimate is not None and not _bad(v, "estimate"):
+            e = v.estimate
+            ax.plot([e.mean_xyq[0]], [e.mean_xyq[1]], "x", color="black", ms=10, mew=2)
+            if _finite(e.std_xy_m) and 0 < e.std_xy_m < 2 * span:
+                ax.add_patch(Circle(tuple(e.mean_xyq[:2]), e.std_xy_m, fill=False, ec="black", lw=1))
+    ax.plot([], [], "x", color="black", ms=8, mew=2, label="estimate (circle: std_xy)")
+    half = 0.5 * span * 1.06                # a square view around the bounds, 3 % margin
+    cx, cy = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
+    ax.set_xlim(cx - half, cx + half)
+    ax.set_ylim(cy - half, cy + half)
+    ax.set_aspect("equal")
+    ax.grid(True, alpha=0.35)
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_title(f"fieldste monitor: {len(views)} robot(s)" + ("" if now_s is None else f", t {now_s:.1f} s"),
+                 fontsize=9)
+    if views:
+        ax.legend(loc="upper right", fontsize=7, framealpha=0.8)
+    return fig
 
 
 def write_map_png(views: Mapping[str, RobotView], path: Union[str, Path], size_px: int = 480,
-                  area_m: Optional[Sequence[float]] = None) -> Path:
-    """Write :func:`render_map` as a PNG file (parent folders created) and return its path."""
-    return write_png(path, render_map(views, size_px, area_m))
+                  area_m: Optional[Sequence[float]] = None, now_s: Optional[float] = None) -> Path:
+    """Write :func:`map_figure` as a PNG file (parent folders created) and return its path."""
+    return save_png(map_figure(views, size_px, area_m, now_s), path)
 
 
 # ---------------------------------------------------------------------------------------------------------------

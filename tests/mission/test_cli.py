@@ -33,7 +33,7 @@ def test_demo_run_folder_holds_the_log_and_a_png(demo_run):
     log = read_log(out / "mission.jsonl")
     assert log.finished and log.header["config"]["drivers"]["kind"] == "sim"
     data = (out / "mission.png").read_bytes()
-    assert read_png_size(data) == (500, 500)
+    assert read_png_size(data) == (1300, 650)
 
 
 def test_demo_prints_a_line_per_step_and_the_result(demo_run, capsys):
@@ -106,4 +106,4 @@ def test_demo_hil_runs_the_real_drivers_on_the_emulators_and_says_it_is_shortene
     assert tuple(summary) == SUMMARY_KEYS and summary["steps"] == 1
     log = read_log(out / "mission.jsonl")
     assert log.header["driver_kind"] == "hil" and len(log.of("measurement")) == 2
-    assert read_png_size((out / "mission.png").read_bytes()) == (500, 500)
+    assert read_png_size((out / "mission.png").read_bytes()) == (1300, 650)

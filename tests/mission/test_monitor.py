@@ -13,8 +13,7 @@ import pytest
 
 from drivers.zenoh_session import ZenohSessionConfig, free_tcp_port, loopback_pair, open_session, tcp_endpoint
 from mission.cli import main
-from mission.monitor import Monitor, MonitorModel, render_map, render_snapshot, write_map_png
-from mission.plot import png_bytes
+from mission.monitor import Monitor, MonitorModel, map_figure, render_snapshot, write_map_png
 from mission.telemetry import (
     EstimateMsg,
     HealthMsg,
@@ -33,7 +32,8 @@ SETTLE_S = 0.4
 
 
 def read_png(data: bytes):
-    """(width, height, pixels (H, W, 3)) of an 8-bit RGB PNG, checking the signature and every chunk CRC."""
+    """(width, height, pixels (H, W, 3)) of an 8-bit RGB or RGBA PNG (matplotlib writes RGBA), checking the
+    signature and every chunk CRC; rows must use filter 0 or be decodable by the PNG filters below."""
     assert data[:8] == b"\x89PNG\r\n\x1a\n"
     pos, chunks = 8, []
     while pos < len(data):
@@ -44,11 +44,28 @@ def read_png(data: bytes):
         pos += 12 + n
     assert chunks[0][0] == b"IHDR" and chunks[-1][0] == b"IEND"
     w, h, depth, ctype = struct.unpack(">IIBB", chunks[0][1][:10])
-    assert (depth, ctype) == (8, 2)
+    assert depth == 8 and ctype in (2, 6)
+    bpp = 3 if ctype == 2 else 4
     raw = zlib.decompress(b"".join(b for t, b in chunks if t == b"IDAT"))
-    assert len(raw) == h * (1 + 3 * w)
-    rows = [np.frombuffer(raw[r * (1 + 3 * w) + 1:(r + 1) * (1 + 3 * w)], np.uint8) for r in range(h)]
-    return w, h, np.stack(rows).reshape(h, w, 3)
+    stride = 1 + bpp * w
+    assert len(raw) == h * stride
+    out = np.zeros((h, w * bpp), np.int32)
+    prev = np.zeros(w * bpp, np.int32)
+    for r in range(h):
+        ftype, line = raw[r * stride], np.frombuffer(raw[r * stride + 1:(r + 1) * stride], np.uint8).astype(np.int32)
+        cur = np.zeros_like(line)
+        for i in range(len(line)):                     # the five PNG filters (RFC 2083, 6.2)
+            a = cur[i - bpp] if i >= bpp else 0
+            b = prev[i]
+            c = prev[i - bpp] if i >= bpp else 0
+            pred = {0: 0, 1: a, 2: b, 3: (a + b) // 2}.get(ftype)
+            if pred is None:
+                p = a + b - c
+                pa, pb, pc = abs(p - a), abs(p - b), abs(p - c)
+                pred = a if pa <= pb and pa <= pc else (b if pb <= pc else c)
+            cur[i] = (line[i] + pred) & 0xFF
+        out[r], prev = cur, cur
+    return w, h, out.reshape(h, w, bpp)[:, :, :3].astype(np.uint8)
 
 
 def feed(model: MonitorModel, robot: str, msg, now_s: float = 0.0) -> None:
@@ -121,17 +138,20 @@ def test_render_snapshot_reports_lost_robots_and_an_empty_view():
     assert "no telemetry seen yet" in render_snapshot({})
 
 
-def test_png_map_has_signature_ihdr_size_and_draws_the_robot():
+def test_map_draws_the_area_in_metres_and_each_robot(tmp_path):
     views = _demo_views()
-    w, h, px = read_png(png_bytes(render_map(views, size_px=200)))
+    fig = map_figure(views, size_px=300)
+    ax = fig.axes[0]
+    assert ax.get_xlabel() == "x (m)" and ax.get_ylabel() == "y (m)"
+    assert ax.get_xlim()[0] < 0.0 < 8.0 < ax.get_xlim()[1] and ax.get_xlim()[1] < 8.5      # the published area
+    traj = [ln for ln in ax.lines if len(ln.get_xdata()) == 8]
+    assert traj and tuple(traj[0].get_xdata()) == tuple(1.0 + 0.5 * i for i in range(8))
+    assert any(tuple(ln.get_xdata()) == (6.0,) and ln.get_marker() == "x" for ln in ax.lines)   # the estimate
+    assert [t.get_text() for t in ax.get_legend().get_texts()][0] == "limo1"
+    w, h, px = read_png(write_map_png(views, tmp_path / "m.png", size_px=200).read_bytes())
     assert (w, h) == (200, 200)
-    blue = np.all(px == (31, 119, 180), axis=-1)        # the first robot's colour: trajectory and pose
-    black = np.all(px == 0, axis=-1)                    # the estimate's cross and std circle
-    assert blue.sum() > 50 and black.sum() > 20
-    rows, cols = np.nonzero(black)
-    # the estimate (6, 6) in an 8 m x 8 m area drawn on 200 px with a 12 px margin: column ~153, row ~46
-    assert abs(np.median(cols) - (12 + 6 * 176 / 8)) < 4 and abs(np.median(rows) - (199 - 12 - 6 * 176 / 8)) < 4
-    w, h, _ = read_png(png_bytes(render_map({}, size_px=64)))
+    assert np.all(px == (31, 119, 180), axis=-1).sum() > 30        # the first robot's colour (matplotlib C0)
+    w, h, _ = read_png(write_map_png({}, tmp_path / "e.png", size_px=64).read_bytes())
     assert (w, h) == (64, 64)
 
 
@@ -230,3 +250,89 @@ def test_monitor_once_with_no_robot_in_sight_exits_1(capsys):
 def test_monitor_rejects_a_wildcard_robot_id(capsys):
     assert main(["monitor", "--robot", "a/b", "--once", "--duration", "0"]) == 2
     assert "robot id 'a/b'" in capsys.readouterr().err
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Robustness: implausible telemetry, bounded drawing, floods
+
+
+def test_a_nan_in_the_area_is_shown_as_implausible_and_never_crashes_the_map(tmp_path):
+    m = MonitorModel()
+    feed(m, "r1", PhaseMsg(1.0, "SENSE", 3, "", (0.0, math.nan, 0.0, 8.0)))
+    feed(m, "r1", PoseMsg(1.0, 2.0, 2.0, 0.3))
+    feed(m, "r1", PoseMsg(2.0, 2.5, 2.0, 0.3))
+    views = m.snapshot()
+    assert views["r1"].implausible == ("phase: area (0.0, nan, 0.0, 8.0) is not four finite numbers",)
+    assert "! IMPLAUSIBLE phase: area (0.0, nan, 0.0, 8.0)" in render_snapshot(views)
+    ax = map_figure(views, 300).axes[0]
+    assert all(math.isfinite(v) for v in ax.get_xlim() + ax.get_ylim())
+    assert ax.get_xlim()[1] - ax.get_xlim()[0] < 2.0        # bounds from the plausible trajectory
+    write_map_png(views, tmp_path / "m.png", 200)
+
+
+@pytest.mark.timeout(60)
+def test_a_huge_area_or_a_far_pose_is_flagged_and_the_map_keeps_small_finite_bounds(tmp_path):
+    m = MonitorModel()
+    feed(m, "r1", PhaseMsg(1.0, "SENSE", 3, "", (0.0, 1e7, 0.0, 1e7)))
+    feed(m, "r1", PoseMsg(1.0, 3.0, 5.0, 0.0))
+    feed(m, "r1", PoseMsg(2.0, 2e5, 3.0, 0.0))                  # a diverged LIO
+    feed(m, "r2", PhaseMsg(1.0, "SENSE", 3, "", (0.0, 8.0, 0.0, 8.0)))
+    feed(m, "r2", PoseMsg(1.0, 1e6, 1e6, 0.0))
+    feed(m, "r2", PoseMsg(1.0, 70.0, 4.0, 0.0))                  # 62 m outside an 8 m area
+    feed(m, "r2", EstimateMsg(3.0, (math.inf, 1.0, 1.0), (0.1, 0.1, 0.1)))   # travels as null, decodes to nan
+    v = m.snapshot()
+    r1, r2 = v["r1"], v["r2"]
+    assert r1.trajectory_xy_m == ((3.0, 5.0),) and r1.pose.x_m == 2e5 and r1.n_implausible == 2
+    assert any(s.startswith("pose: position (200000, 3) is more than 10000 m") for s in r1.implausible)
+    assert r2.trajectory_xy_m == () and "62 m outside the area" in " ".join(r2.implausible)
+    assert "estimate: position (nan, 1.0) is not finite" in r2.implausible
+    text = render_snapshot(v)
+    assert "x 200000.00 m  y 3.00 m  yaw 0.0 deg  IMPLAUSIBLE" in text
+    ax = map_figure(v, 300).axes[0]
+    lo, hi = ax.get_xlim()
+    assert math.isfinite(lo) and hi - lo < 20.0                  # r2's 8 m area, not 1e7 m or 2e5 m
+    write_map_png(v, tmp_path / "m.png", 480)
+
+
+def test_a_later_plausible_value_clears_the_flag():
+    m = MonitorModel()
+    feed(m, "r1", PoseMsg(1.0, math.nan, 1.0, 0.0))
+    assert m.snapshot()["r1"].implausible
+    feed(m, "r1", PoseMsg(2.0, 1.0, 1.0, 0.0))
+    assert m.snapshot()["r1"].implausible == () and m.snapshot()["r1"].n_implausible == 1
+
+
+def test_the_points_drawn_per_robot_are_bounded():
+    from mission.monitor import MAX_DRAWN_POINTS
+    m = MonitorModel()
+    for i in range(20000):
+        feed(m, "r1", PoseMsg(float(i), 0.01 * i, 0.5 * math.sin(i / 50.0), 0.0))
+    v = m.snapshot()
+    assert len(v["r1"].trajectory_xy_m) == 20000
+    ax = map_figure(v, 300).axes[0]
+    longest = max(len(ln.get_xdata()) for ln in ax.lines)
+    assert longest == MAX_DRAWN_POINTS and ax.lines[0].get_xdata()[-1] == pytest.approx(199.99)
+
+
+def test_under_a_flood_the_monitor_drops_stale_samples_and_shows_the_newest():
+    from mission.monitor import MAX_PENDING
+    robot_cfg, ground_cfg = loopback_pair(free_tcp_port())
+    robot = open_session(robot_cfg)
+    tel = Telemetry(robot, "limo1")
+    n = 5000
+    try:
+        with Monitor(ground_cfg) as mon:
+            assert wait_until(lambda: "limo1" in mon.snapshot() and mon.snapshot()["limo1"].alive is True)
+            time.sleep(SETTLE_S)
+            for i in range(n):
+                tel.publish_pose(0.001 * i, 1.0, 0.0)
+            time.sleep(1.0)
+            tel.publish_pose(7.0, 7.0, 0.0)
+            assert wait_until(lambda: mon.snapshot()["limo1"].pose is not None
+                              and mon.snapshot()["limo1"].pose.x_m == 7.0)
+            r = mon.snapshot()["limo1"]
+            assert r.received < n / 2, f"{r.received} of {n} samples were folded in: they queued"
+            assert r.received >= MAX_PENDING / 2
+    finally:
+        tel.close()
+        robot.close()
