@@ -6,6 +6,10 @@ Reports medians (ms) of: the likelihood update, resample + MCMC move with 50 / 1
 the belief features, the mutual information of one candidate, one infotaxis decision (8 headings), and the
 batched environment's throughput (env-steps/s, reward and features included) at B = 1, 16, 64. All timings of one
 run are taken in one process, so ratios between them are meaningful even on a shared machine.
+
+It prints a table of every figure beside its target (:data:`TARGETS`: one infotaxis decision <= 10 ms, the batched
+env >= 1,000 env-steps/s and <= 2 ms per scenario-step at B = 64) and whether it is met; ``--json FILE`` also
+writes the raw figures, the targets and the verdicts.
 """
 
 from __future__ import annotations
@@ -55,16 +59,71 @@ def filter_after(cfg, sc, n_meas: int, seed: int) -> ParticleFilter:
     return pf
 
 
+# name -> (what, unit, "max" or "min", target); the keys are paths into the JSON
+TARGETS = {
+    "median_ms.infotaxis_decision_8_headings": ("one infotaxis decision (8 headings)", "ms", "max", 10.0),
+    "batched_env.64.env_steps_per_s": ("batched env, B = 64", "env-steps/s", "min", 1000.0),
+    "batched_env.64.ms_per_scenario_step": ("batched env at B = 64, per scenario-step", "ms", "max", 2.0),
+}
+
+
+def _get(out: dict, path: str):
+    v = out
+    for k in path.split("."):
+        v = v[k]
+    return v
+
+
+def verdicts(out: dict) -> dict:
+    """``path -> True/False``: is each target of :data:`TARGETS` met?"""
+    res = {}
+    for path, (_, _, kind, target) in TARGETS.items():
+        v = _get(out, path)
+        res[path] = bool(v <= target) if kind == "max" else bool(v >= target)
+    return res
+
+
+def format_table(out: dict) -> str:
+    """The results as a markdown table: what, median, target, met."""
+    m = out["median_ms"]
+    rows = [("likelihood update (one measurement)", f"{m['likelihood_update']:.3f} ms", "", ""),
+            ("resample + MCMC move, 50 / 150 / 300 stored measurements",
+             " / ".join(f"{m[f'resample_move_t{t}']:.2f}" for t in (50, 150, 300)) + " ms", "", ""),
+            ("belief features (warm-started weighted EM)", f"{m['belief_features_warm']:.3f} ms", "", ""),
+            ("mutual information, one candidate", f"{m['mi_one_candidate']:.3f} ms", "", "")]
+    ok = verdicts(out)
+    for path, (what, unit, kind, target) in TARGETS.items():
+        v = _get(out, path)
+        text = f"{v:.0f} {unit}" if unit == "env-steps/s" else f"{v:.3g} {unit}"
+        rows.append((what, text, f"{'<=' if kind == 'max' else '>='} {target:,.0f} {unit}".replace(".0 ", " "),
+                     "yes" if ok[path] else "NO"))
+    thr = out["batched_env"]
+    rows.append(("batched env, B = 1 / 16 / 64 (reward and features included)",
+                 " / ".join(f"{thr[b]['env_steps_per_s']:.0f}" for b in ("1", "16", "64")) + " env-steps/s", "", ""))
+    head = ("what", "median", "target", "met")
+    widths = [max(len(r[i]) for r in rows + [head]) for i in range(4)]
+    lines = [f"fieldste core speed: env {out['env']}, Np = {out['n_particles']}, {out['repeats']} repeats, "
+             f"single-threaded; Python {out['machine']['python']}, numpy {out['machine']['numpy']}, "
+             f"{out['machine']['cpu_count']} CPUs ({out['machine']['processor']})",
+             "| " + " | ".join(h.ljust(w) for h, w in zip(head, widths)) + " |",
+             "|" + "|".join("-" * (w + 2) for w in widths) + "|"]
+    lines += ["| " + " | ".join(c.ljust(w) for c, w in zip(r, widths)) + " |" for r in rows]
+    return "\n".join(lines)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--env", default="env1")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--repeats", type=int, default=30)
     ap.add_argument("--env-steps", type=int, default=640, help="env-steps per batch-size measurement")
-    ap.add_argument("--json", default=None)
+    ap.add_argument("--json", default=None, metavar="FILE", help="also write the raw figures, targets and verdicts")
     args = ap.parse_args(argv)
-    from threadpoolctl import threadpool_limits
-    threadpool_limits(1)
+    try:
+        from threadpoolctl import threadpool_limits
+        threadpool_limits(1)
+    except ImportError:  # the robot's runtime set has no threadpoolctl: say so, BLAS may use several threads
+        print("note: threadpoolctl is not installed; BLAS may use several threads", file=sys.stderr)
 
     cfg = load_env_config(args.env)
     sc = generate_scenarios(cfg, 1, args.seed)[0]
@@ -127,9 +186,11 @@ def main(argv=None) -> int:
         thr[str(b)] = {"env_steps_per_s": b / med, "ms_per_scenario_step": med / b * 1e3,
                        "mean_env_steps_per_s": b * len(per) / sum(per)}
     out["batched_env"] = thr
+    out["targets"] = {p: {"what": w, "unit": u, "kind": k, "target": t} for p, (w, u, k, t) in TARGETS.items()}
+    out["met"] = verdicts(out)
 
+    print(format_table(out))
     text = json.dumps(out, indent=1)
-    print(text)
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(text + "\n")
