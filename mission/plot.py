@@ -183,6 +183,11 @@ def _wind_arrow(ax, fig: MissionFigure) -> str:
 
 def save_mission_png(fig: MissionFigure, path: str | Path) -> Path:
     """Draw ``fig`` (see :class:`MissionFigure`) and write it as PNG; returns the path."""
+    return save_png(mission_plot(fig), path)
+
+
+def mission_plot(fig: MissionFigure):
+    """The matplotlib Figure of :class:`MissionFigure` ``fig`` (1300 x 650 px)."""
     mpl, _, _ = _mpl()
     from matplotlib.colors import LogNorm
     w, h = (float(v) for v in fig.area_m)
@@ -241,6 +246,7 @@ def save_mission_png(fig: MissionFigure, path: str | Path) -> Path:
         zx.plot(centre[0] + fig.success_radius_m * np.cos(ring), centre[1] + fig.success_radius_m * np.sin(ring),
                 ":", color="0.2", lw=1.2, label=f"success radius {fig.success_radius_m:g} m around the estimate")
     _draw_belief(zx, fig, pts, cov, 7.0, legend=False)
+    half = min(half, 0.55 * max(w, h))      # an unconverged belief: the zoom shows about the whole area
     zx.set_xlim(centre[0] - half, centre[0] + half)
     zx.set_ylim(centre[1] - half, centre[1] + half)
     zx.set_aspect("equal")
@@ -252,7 +258,7 @@ def save_mission_png(fig: MissionFigure, path: str | Path) -> Path:
     handles, labels = ax.get_legend_handles_labels()
     h2, l2 = zx.get_legend_handles_labels()
     figure.legend(handles + h2, labels + l2, loc="outside lower center", ncol=4, fontsize=9)
-    return save_png(figure, path)
+    return figure
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -287,9 +293,16 @@ def _label(summary: Dict) -> str:
 def save_evaluation_png(summaries: Sequence[Dict], path: str | Path,
                         paper: Optional[Dict[str, Tuple[float, float]]] = None,
                         success_radius_m: Optional[float] = None) -> Path:
-    """Draw ``fieldste evaluate`` summaries (with ``episodes_detail``): success rate (95 % Wilson interval) and
-    MTD of the successful episodes (95 % normal interval) per policy, the histograms of steps and of final
-    error. ``paper`` maps a summary's label to the paper's (SR %, MTD m), drawn as open diamonds."""
+    """Write :func:`evaluation_plot` as PNG; returns the path."""
+    return save_png(evaluation_plot(summaries, paper, success_radius_m), path)
+
+
+def evaluation_plot(summaries: Sequence[Dict], paper: Optional[Dict[str, Tuple[float, float]]] = None,
+                    success_radius_m: Optional[float] = None):
+    """The matplotlib Figure (1200 x 800 px) of ``fieldste evaluate`` summaries (with ``episodes_detail``):
+    success rate (95 % Wilson interval) and MTD of the successful episodes (95 % normal interval) per policy,
+    the histograms of steps and of final error. ``paper`` maps a summary's label to the paper's (SR %, MTD m),
+    drawn as open diamonds."""
     if not summaries:
         raise ValueError("no evaluation summary to draw")
     figure = new_figure(12.0, 8.0)
@@ -369,7 +382,7 @@ def save_evaluation_png(summaries: Sequence[Dict], path: str | Path,
     for ax in (ax_steps, ax_err):
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=8)
-    return save_png(figure, path)
+    return figure
 
 
 def read_png_size(data: bytes) -> Tuple[int, int]:
@@ -381,6 +394,7 @@ def read_png_size(data: bytes) -> Tuple[int, int]:
     return int(w), int(h)
 
 
-__all__ = ["MissionFigure", "PlotUnavailable", "save_mission_png", "save_evaluation_png", "wilson_interval",
+__all__ = ["MissionFigure", "PlotUnavailable", "save_mission_png", "save_evaluation_png", "mission_plot",
+           "evaluation_plot", "wilson_interval",
            "mean_interval", "ellipse_xy", "weighted_cov_xy", "label_interval", "plume_scale", "new_figure",
            "save_png", "read_png_size"]

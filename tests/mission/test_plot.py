@@ -1,0 +1,115 @@
+"""mission/plot.py: the figures a person reads (mission, evaluation) and their statistics."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from mission.cli import main
+from mission.log import read_log
+from mission.plot import (
+    MissionFigure,
+    ellipse_xy,
+    evaluation_plot,
+    label_interval,
+    mean_interval,
+    mission_plot,
+    plume_scale,
+    read_png_size,
+    save_evaluation_png,
+    save_mission_png,
+    save_png,
+    weighted_cov_xy,
+    wilson_interval,
+)
+from mission.replay import mission_figure
+
+
+def test_wilson_interval_matches_the_textbook_values():
+    lo, hi = wilson_interval(99, 100)
+    assert (round(lo, 4), round(hi, 4)) == (0.9455, 0.9982)
+    assert wilson_interval(0, 10) == (0.0, pytest.approx(0.2775, abs=1e-4))
+    assert wilson_interval(10, 10)[1] == pytest.approx(1.0) and wilson_interval(0, 0) == (0.0, 1.0)
+
+
+def test_mean_interval_is_mean_plus_minus_196_standard_errors():
+    m, lo, hi = mean_interval([1.0, 2.0, 3.0, 4.0])
+    half = 1.959963984540054 * np.std([1, 2, 3, 4], ddof=1) / 2.0
+    assert m == 2.5 and (lo, hi) == (pytest.approx(2.5 - half), pytest.approx(2.5 + half))
+    assert math.isnan(mean_interval([])[0])
+
+
+def test_the_two_sigma_ellipse_of_a_diagonal_covariance_has_twice_the_std_as_semi_axes():
+    e = ellipse_xy((1.0, 2.0), np.diag([0.04, 0.01]), 2.0)
+    assert e[:, 0].max() == pytest.approx(1.4, abs=1e-3) and e[:, 1].max() == pytest.approx(2.2, abs=1e-3)
+    pts = np.array([[0.0, 0.0, 1.0], [2.0, 0.0, 1.0]])
+    assert weighted_cov_xy(pts, np.array([0.5, 0.5]))[0, 0] == pytest.approx(1.0)
+
+
+def test_step_labels_and_the_default_plume_scale():
+    assert [label_interval(n) for n in (5, 12, 13, 60, 150, 3000)] == [1, 1, 2, 5, 20, 500]
+    assert plume_scale(253.3) == (pytest.approx(0.1), 1000.0)
+
+
+@pytest.fixture(scope="module")
+def demo_log(tmp_path_factory):
+    out = tmp_path_factory.mktemp("plot") / "run"
+    assert main(["demo", "--out", str(out), "--max-steps", "12"]) == 0
+    return read_log(out / "mission.jsonl")
+
+
+def test_the_mission_figure_has_axes_in_metres_a_colour_bar_a_legend_and_a_title(demo_log, tmp_path):
+    mf = mission_figure(demo_log)
+    assert mf.source_xy_m is not None and mf.concentration is not None and mf.cov_xy_m2 is not None
+    fig = mission_plot(mf)
+    save_png(fig, tmp_path / "m.png")
+    main_ax, zoom, cbar = fig.axes
+    assert main_ax.get_xlabel() == "x (m)" and main_ax.get_ylabel() == "y (m)"
+    assert cbar.get_ylabel() == "true mean concentration (mg/m^3, log scale)"
+    title = fig._suptitle.get_text()
+    assert "env lab" in title and "seed 0" in title and "policy infotaxis" in title and "step_limit" in title
+    labels = [t.get_text() for t in fig.legends[0].get_texts()]
+    for want in ("start (step 0)", "true source", "estimate", "estimate 1-sigma ellipse", "estimate 2-sigma ellipse",
+                 "final particles (1000 drawn)"):
+        assert want in labels
+    assert any(lbl.startswith("trajectory (step numbers every 1)") for lbl in labels)
+    assert [t.get_text() for t in main_ax.texts][:3] == ["1", "2", "3"]
+    x0, x1 = zoom.get_xlim()
+    ex = mf.estimate_xy_m[0]
+    assert x0 < ex < x1 and x1 - x0 <= 1.1 * 8.0                # unconverged after 12 steps: about the area
+    assert read_png_size((tmp_path / "m.png").read_bytes()) == (1300, 650)
+
+
+def test_a_real_mission_figure_draws_no_plume_and_no_true_source(tmp_path):
+    mf = MissionFigure(area_m=(8.0, 8.0), trajectory_xy_m=((1.0, 1.0), (1.5, 1.0)), title="real",
+                       particles_xyq=np.array([[4.0, 4.0, 1.0], [4.2, 4.1, 1.0], [3.9, 4.2, 1.0]]),
+                       estimate_xy_m=(4.03, 4.1))
+    fig = mission_plot(mf)
+    save_mission_png(mf, tmp_path / "real.png")
+    assert len(fig.axes) == 2                                            # no colour bar
+    labels = [t.get_text() for t in fig.legends[0].get_texts()]
+    assert "true source" not in labels and "estimate 1-sigma ellipse" in labels
+    assert "real mission: the true plume and source are unknown" in [t.get_text() for t in fig.axes[0].texts]
+
+
+def _summary(n_ok, n_fail, policy="infotaxis"):
+    det = [{"success": True, "steps": 50 + i, "travel_m": 100.0 + i, "error_m": 0.05 + 0.001 * i}
+           for i in range(n_ok)]
+    det += [{"success": False, "steps": 300, "travel_m": 600.0, "error_m": 12.0} for _ in range(n_fail)]
+    return {"env": "env1", "policy": policy, "episodes": len(det), "seed": 0, "episodes_detail": det}
+
+
+def test_the_evaluation_figure_shows_wilson_intervals_mtd_and_both_histograms(tmp_path):
+    args = ([_summary(99, 1)], {"infotaxis (env1)": (87.6, 155.6)}, 1.0)
+    sr, mtd, steps, err = evaluation_plot(*args).axes
+    assert "95 % Wilson interval" in sr.get_xlabel() and "mean travel distance" in mtd.get_xlabel()
+    texts = [t.get_text() for t in sr.texts]
+    assert texts == ["99.0 % [94.6, 99.8]  (99/100)"]
+    assert mtd.texts[0].get_text().startswith("149.0 m [")
+    assert err.get_xscale() == "log" and [t.get_text() for t in err.get_legend().get_texts()] == \
+        ["successes (99)", "failures (1)", "success radius 1 m"]
+    assert [ln.get_xdata()[0] for ln in sr.lines if ln.get_marker() == "D"] == [87.6]
+    save_evaluation_png(args[0], tmp_path / "e.png", *args[1:])
+    assert read_png_size((tmp_path / "e.png").read_bytes()) == (1200, 800)
