@@ -31,22 +31,34 @@ from fieldste.config import ConfigError, rng_field
 class MoveLimits:
     """Speeds, tolerances and watchdogs of one fixed-step move."""
 
+    #: top forward speed
     max_linear_mps: float = rng_field(0.3, lo=0.01, hi=2.0)
+    #: top turn rate
     max_angular_radps: float = rng_field(1.0, lo=0.05, hi=5.0)
+    #: the rotation is done within this heading error
     heading_tol_rad: float = rng_field(0.05, lo=0.001, hi=0.5)
+    #: the move is done within this distance of the goal
     position_tol_m: float = rng_field(0.03, lo=0.001, hi=0.5)
+    #: control loop rate
     control_hz: float = rng_field(10.0, lo=1.0, hi=200.0)
     timeout_s: float = rng_field(60.0, lo=0.1, hi=3600.0, doc="per move, rotation and drive together")
+    #: a pose older than this stops the move
     stale_pose_s: float = rng_field(0.5, lo=0.01, hi=10.0)
+    #: no progress for this long ends the move (no_progress)
     no_progress_s: float = rng_field(3.0, lo=0.1, hi=600.0)
     progress_eps_m: float = rng_field(0.01, lo=0.0, hi=1.0, doc="distance shrink that counts as progress")
     progress_eps_rad: float = rng_field(0.02, lo=0.0, hi=1.0, doc="heading-error shrink counted as progress")
     heading_gain_per_s: float = rng_field(2.0, lo=0.01, hi=50.0, doc="rad/s per rad of heading error")
     distance_gain_per_s: float = rng_field(1.5, lo=0.01, hi=50.0, doc="m/s per m of remaining distance")
+    #: slowest commanded forward speed
     min_linear_mps: float = rng_field(0.03, lo=0.0, hi=1.0)
+    #: slowest commanded turn rate
     min_angular_radps: float = rng_field(0.15, lo=0.0, hi=2.0)
+    #: driving aims this far ahead on the start-goal line
     lookahead_m: float = rng_field(0.25, lo=0.01, hi=5.0)
+    #: a heading error beyond this while driving: turn in place first
     drive_turn_in_place_rad: float = rng_field(0.5, lo=0.05, hi=math.pi)
+    #: base fault names that do not stop a move
     tolerated_faults: Tuple[str, ...] = ("low_battery", "battery_warning", "rc_lost")
 
     def __post_init__(self) -> None:

@@ -222,8 +222,11 @@ class FrameTransform:
     ``p_area = origin + R(rotation) p_odom``, ``yaw_area = yaw_odom + rotation``. Measure ``origin`` and
     ``rotation`` as the LiDAR's start pose in the area frame."""
 
+    #: x of the LiDAR's start in the area frame
     origin_x_m: float = 0.0
+    #: y of the LiDAR's start in the area frame
     origin_y_m: float = 0.0
+    #: the LiDAR's start heading in the area frame
     rotation_rad: float = rng_field(0.0, lo=-2 * math.pi, hi=2 * math.pi)
 
     def to_area(self, x_m: float, y_m: float, yaw_rad: float) -> Tuple[float, float, float]:
@@ -247,10 +250,13 @@ class ZenohPoseConfig:
     """Configuration of :class:`ZenohPoseSource` (loadable with :func:`fieldste.config.from_dict`)."""
 
     session: ZenohSessionConfig
+    #: the Odometry key expression (the ROS topic without its leading /)
     key: str = "Odometry"
     liveliness_key: Optional[str] = "{key}/alive"   # may contain {key}; null: the publisher has no token
     transform: FrameTransform = field(default_factory=FrameTransform)
+    #: open() waits this long for the first pose
     open_timeout_s: float = rng_field(5.0, lo=0.0, hi=600.0)
+    #: a pose older than this is stale
     stale_after_s: float = rng_field(0.5, lo=1e-3, hi=600.0)
 
 

@@ -31,9 +31,13 @@ class ZenohSessionConfig:
     """
 
     mode: str = field(default="peer", metadata={"choices": MODES, "doc": "peer, client or router"})
+    #: endpoints to connect to (tcp/HOST:PORT)
     connect: Tuple[str, ...] = ()
+    #: endpoints to listen on (tcp/IP:PORT)
     listen: Tuple[str, ...] = ()
+    #: find peers by UDP multicast (off: only the endpoints given)
     multicast_scouting: bool = False
+    #: learn peers from other peers
     gossip: bool = False
 
     def __post_init__(self) -> None:

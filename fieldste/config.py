@@ -179,6 +179,7 @@ class SensorConfig:
 
     sigma_env: float = rng_field(lo=1e-6, doc="environmental noise std, mg/m^3 (Table I's sigma_env)")
     beta: float = rng_field(lo=0.0, hi=10.0, doc="multiplicative sensor noise level (eq. 6)")
+    #: simulated readings are floored at 0
     clip_at_zero: bool = False
 
 
@@ -186,6 +187,7 @@ class SensorConfig:
 class FilterConfig:
     """Particle filter over theta = (x_s, y_s, q_s), eq. 9-12."""
 
+    #: number of particles Np
     n_particles: int = rng_field(2000, lo=10, hi=1_000_000)
     resample_threshold: float = rng_field(0.5, lo=0.0, hi=1.0, doc="resample when N_eff < this * Np")
     mcmc_steps: int = rng_field(1, lo=0, hi=100, doc="Metropolis-Hastings sweeps after each resampling")
@@ -209,6 +211,7 @@ class InfoConfig:
 class FeatureConfig:
     """Weighted GMM belief features (eq. 13)."""
 
+    #: Gaussian components of the belief mixture
     n_components: int = rng_field(3, lo=1, hi=10)
     em_iterations: int = rng_field(3, lo=1, hi=100, doc="warm-started EM iterations per step")
     em_iterations_cold: int = rng_field(15, lo=1, hi=200, doc="EM iterations from a k-means++ start")
@@ -220,7 +223,9 @@ class FeatureConfig:
 class RewardConfig:
     """Extrinsic reward (eq. 20-23)."""
 
+    #: reward when the episode ends with the source found (eq. 23)
     found: float = 10.0
+    #: reward when the robot leaves the area (eq. 23)
     out_of_bounds: float = -5.0
     trace_floor_m2: float = rng_field(1.0, lo=1e-9, doc="tr(Cov) is floored at this before inverting (eq. 22)")
 
@@ -229,12 +234,15 @@ class RewardConfig:
 class EnvConfig:
     """One search set-up: area, motion, plume ranges, sensor, filter, features and rewards."""
 
+    #: the set-up's name (env1, env2, lab) in logs and tables
     name: str
     area_m: Tuple[float, float] = rng_field(lo=0.1, doc="search area width x height, m; origin at (0, 0)")
     step_m: float = rng_field(lo=1e-3, doc="fixed step length k of eq. 14, m")
+    #: step limit of an episode or mission
     max_steps: int = rng_field(lo=1, hi=100_000)
     plume: PlumeRanges
     sensor: SensorConfig
+    #: success: the final estimate within this distance of the source
     success_radius_m: float = rng_field(1.0, lo=0.0)
     filter: FilterConfig = field(default_factory=FilterConfig)
     info: InfoConfig = field(default_factory=InfoConfig)

@@ -39,9 +39,13 @@ class ConversionConfig:
     ``ideal_gas``: factor = :func:`fieldste.units.co2_mg_m3_per_ppm` (``temperature_c``, ``pressure_hpa``), or of
     the sample's own temperature with ``use_sensor_temperature``; ``fixed``: ``factor_mg_m3_per_ppm``."""
 
+    #: ideal_gas: factor from temperature and pressure; fixed: factor_mg_m3_per_ppm
     mode: str = _choice("ideal_gas", ("ideal_gas", "fixed"))
+    #: air temperature of the ideal-gas factor
     temperature_c: float = rng_field(25.0, lo=-40.0, hi=70.0)
+    #: air pressure of the ideal-gas factor
     pressure_hpa: float = rng_field(1013.25, lo=300.0, hi=1200.0)
+    #: use each reading's own SCD30 temperature instead of temperature_c
     use_sensor_temperature: bool = False
     factor_mg_m3_per_ppm: float = rng_field(1.7989, lo=0.01, hi=100.0, doc="used when mode is fixed")
 
@@ -74,7 +78,9 @@ class SamplingConfig:
 class PolicyConfig:
     """Which policy decides the heading (``onnx`` needs ``model_path``)."""
 
+    #: infotaxis, entrotaxis or onnx (a trained policy)
     name: str = _choice("infotaxis", POLICY_NAMES)
+    #: the ONNX model of the onnx policy (relative: to the config file, else the working folder)
     model_path: Optional[str] = None
     n_headings: int = rng_field(8, lo=1, hi=360, doc="candidate headings of the information policies")
 
@@ -88,9 +94,13 @@ class KnownPlume:
     """The plume parameters the estimator assumes (measured wind, diffusivity, lifetime); required on the real
     robot. In simulation they come from the simulated scenario."""
 
+    #: particle lifetime tau of eq. 1
     tau_s: float = rng_field(lo=1e-3)
+    #: diffusivity D of eq. 1
     D_m2_s: float = rng_field(lo=1e-6)
+    #: mean wind speed (measured)
     V_m_s: float = rng_field(lo=0.0, hi=50.0)
+    #: wind direction chi: the plume extends toward (sin chi, -cos chi) (docs/conventions.md)
     chi_deg: float = rng_field(lo=-360.0, hi=360.0)
 
 
@@ -100,14 +110,23 @@ class SimConfig:
     simulated time (:class:`sim.clock.SimClock`). The simulated sensor does not clip: like a real one it reads
     the background plus noise, and the mission's converter floors the excess."""
 
+    #: ambient CO2 the simulated sensor reads
     background_ppm: float = rng_field(420.0, lo=0.0, hi=40000.0)
+    #: air temperature the simulated sensor reports
     temperature_c: float = rng_field(25.0, lo=-40.0, hi=70.0)
+    #: simulated SCD30 measurement interval
     gas_interval_s: float = rng_field(2.0, lo=0.01, hi=3600.0)
+    #: simulated sensor response time to 63 %; 0: instantaneous
     gas_tau63_s: float = rng_field(0.0, lo=0.0, hi=3600.0)
+    #: simulated pose rate
     pose_rate_hz: float = rng_field(10.0, lo=0.1, hi=1000.0)
+    #: std of the simulated pose noise
     pose_noise_std_m: float = rng_field(0.0, lo=0.0, hi=10.0)
+    #: simulated base's speed limit
     max_linear_mps: float = rng_field(1.0, lo=0.01, hi=10.0)
+    #: simulated base's turn-rate limit
     max_angular_radps: float = rng_field(2.0, lo=0.01, hi=20.0)
+    #: JSON Lines scenario file of the simulated truth (default: drawn from the seed)
     scenario_file: Optional[str] = None
     scenario_index: int = rng_field(0, lo=0, doc="which scenario of the file, or of the draw from the seed")
 
@@ -116,33 +135,51 @@ class SimConfig:
 class HilConfig:
     """The device emulators a ``hil`` mission talks to through the real drivers (real time)."""
 
+    #: Limo emulator's status frame rate
     limo_rate_hz: float = rng_field(50.0, lo=1.0, hi=1000.0)
+    #: SCD30 emulator's measurement interval
     scd30_interval_s: int = rng_field(2, lo=2, hi=1800)
+    #: SCD30 emulator's response time to 63 %
     scd30_tau63_s: float = rng_field(20.0, lo=1e-3, hi=3600.0)
+    #: SCD30 emulator's reading noise
     scd30_repeatability_ppm: float = rng_field(10.0, lo=0.0, hi=1000.0)
     scd30_speedup: float = rng_field(1.0, lo=0.01, hi=1000.0, doc="tests only: shortens the interval")
+    #: SCD30 emulator's start-up delay
     scd30_boot_s: float = rng_field(0.1, lo=0.0, hi=60.0)
+    #: pose emulator's Odometry rate
     pose_rate_hz: float = rng_field(20.0, lo=0.1, hi=1000.0)
     zenoh_port: int = rng_field(0, lo=0, hi=65535, doc="0: a free port on 127.0.0.1")
 
 
 @dataclass(frozen=True)
 class LimoConfig:
+    #: serial port URL of the Limo: a device (/dev/ttyTHS1), a pty or socket://
     url: Optional[str] = None
+    #: serial speed (the Limo uses 460800 8N1)
     baudrate: int = rng_field(460800, lo=1200, hi=4000000)
+    #: open() waits this long for the first system-state frame
     open_timeout_s: float = rng_field(1.0, lo=0.01, hi=60.0)
+    #: a nonzero motion command is re-sent at this rate (the base's command watchdog)
     stream_hz: float = rng_field(20.0, lo=10.0, hi=200.0)
+    #: no valid system state for this long: motion is refused
     status_timeout_s: float = rng_field(0.5, lo=0.01, hi=60.0)
 
 
 @dataclass(frozen=True)
 class SCD30Config:
+    #: serial port URL of the SCD30 (Modbus RTU, 19200 8N1)
     url: Optional[str] = None
+    #: the sensor's measurement interval
     interval_s: int = rng_field(2, lo=2, hi=1800)
+    #: ambient pressure compensation; 0: off
     pressure_mbar: int = rng_field(0, lo=0, hi=1400)
+    #: per Modbus request
     response_timeout_s: float = rng_field(0.2, lo=0.01, hi=10.0)
+    #: open() waits this long for the sensor to answer
     open_timeout_s: float = rng_field(3.0, lo=0.01, hi=60.0)
+    #: a timed-out request is retried this many times
     retries: int = rng_field(2, lo=0, hi=20)
+    #: data-ready polling period
     poll_s: float = rng_field(0.1, lo=0.001, hi=10.0)
 
 
@@ -151,10 +188,13 @@ class DriversConfig:
     """``sim``: simulated drivers; ``hil``: the real drivers against the emulators (ptys, Zenoh on loopback);
     ``real``: the real drivers on ``limo.url``, ``scd30.url`` and the ``pose`` Zenoh session."""
 
+    #: which drivers run: sim, hil or real
     kind: str = _choice("sim", DRIVER_KINDS)
     sim: SimConfig = field(default_factory=SimConfig)
     hil: HilConfig = field(default_factory=HilConfig)
+    #: the Limo base's serial link (real drivers)
     limo: LimoConfig = field(default_factory=LimoConfig)
+    #: the SCD30's serial link (real drivers)
     scd30: SCD30Config = field(default_factory=SCD30Config)
     pose: Optional[ZenohPoseConfig] = None
 
@@ -177,8 +217,11 @@ class FailsafeConfig:
     pose_lost_s: float = rng_field(10.0, lo=0.001, hi=3600.0, doc="older: STOP")
     pose_jump_m: float = rng_field(0.5, lo=0.0, hi=100.0, doc="unexplained displacement beyond max speed: HOLD")
     max_speed_mps: float = rng_field(1.5, lo=0.01, hi=20.0, doc="fastest the robot can really move")
+    #: consecutive sensor errors that raise WARN
     sensor_errors_warn: int = rng_field(1, lo=1, hi=10000)
+    #: consecutive sensor errors that raise HOLD
     sensor_errors_hold: int = rng_field(3, lo=1, hi=10000)
+    #: consecutive sensor errors that raise STOP
     sensor_errors_stop: int = rng_field(10, lo=1, hi=10000)
     base_timeout_s: float = rng_field(1.0, lo=0.001, hi=600.0, doc="no base status this long: HOLD")
     geofence_margin_m: float = rng_field(0.0, lo=0.0, hi=10.0, doc="moves keep this far inside the area")
@@ -199,8 +242,10 @@ class FailsafeConfig:
 class TelemetryConfig:
     """Zenoh telemetry (mission/telemetry.py) and remote commands (abort, pause, resume)."""
 
+    #: publish telemetry over Zenoh
     enabled: bool = False
     session: Optional[ZenohSessionConfig] = None
+    #: accept abort, pause and resume on command_key
     remote_commands: bool = False
     command_key: Optional[str] = None   # default: fieldste/<robot_id>/cmd (mission.telemetry)
     acl_file: Optional[str] = None      # a Zenoh access_control block (JSON5) applied to the session
@@ -212,7 +257,9 @@ class TelemetryConfig:
 
 @dataclass(frozen=True)
 class LogConfig:
+    #: folder the run folders are made in
     dir: str = "runs"
+    #: fsync after each record (slower; survives a power cut)
     fsync: bool = False
 
 
@@ -220,8 +267,11 @@ class LogConfig:
 class MissionConfig:
     """One mission: the science set-up (env), the robot, timing, conversion, policy, drivers and safety."""
 
+    #: the env config: env1, env2, lab (embedded) or a YAML path
     env: str = "lab"
+    #: the robot's name in telemetry keys (fieldste/<robot_id>/...) and run folders
     robot_id: str = "limo1"
+    #: seed of the simulated scenario and of the particle filter
     seed: int = rng_field(0, lo=0)
     max_steps: Optional[int] = rng_field(None, lo=1, hi=100000, doc="override the env config's step limit")
     sampling: SamplingConfig = field(default_factory=SamplingConfig)
@@ -232,6 +282,7 @@ class MissionConfig:
     motion: MoveLimits = field(default_factory=MoveLimits)
     failsafe: FailsafeConfig = field(default_factory=FailsafeConfig)
     telemetry: TelemetryConfig = field(default_factory=TelemetryConfig)
+    #: where run folders go and how the log is written
     log: LogConfig = field(default_factory=LogConfig)
 
     def validate(self, path: str) -> None:
