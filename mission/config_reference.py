@@ -5,9 +5,9 @@
 - :func:`defaults_yaml` is ``fieldste config --defaults``: every key of the mission config at its default, each with
   a comment (type, range, unit, meaning); it loads back to the same :class:`~mission.config.MissionConfig`.
 
-Meaning comes from the field's ``doc`` (``rng_field(..., doc=)``), else the comment at the end of its line in the
-dataclass source, else the section's docstring says it. The unit is read from the key's suffix (``_m``, ``_s``,
-``_mg_s``, ``_hz``, ...), the project's naming rule for units.
+Meaning comes from the field's ``doc`` (``rng_field(..., doc=)``), else ``#: text`` comment lines just above the
+field in the dataclass source, else the comment at the end of its line; a section's from its class docstring.
+The unit is read from the key's suffix (``_m``, ``_s``, ``_mg_s``, ``_hz``, ...), the project's naming rule.
 
 Regenerate the document with ``fieldste config --markdown > docs/config.md`` (tests/mission/test_config_docs.py
 checks it is current).
@@ -69,16 +69,27 @@ def type_text(tp: Any) -> str:
 
 
 def _source_comments(cls: type) -> Dict[str, str]:
-    """``name -> comment`` for fields whose source line ends with ``# comment``."""
+    """``name -> comment`` for fields documented in the source: ``#: text`` lines just above the field (the
+    Sphinx convention), else a ``# comment`` at the end of its line."""
     try:
         src = inspect.getsource(cls)
     except (OSError, TypeError):  # pragma: no cover - no source (frozen app)
         return {}
-    out = {}
+    out: Dict[str, str] = {}
+    above: List[str] = []
     for line in src.splitlines():
-        m = re.match(r"\s+(\w+)\s*:[^#]*#\s*(.+)$", line)
-        if m:
-            out[m.group(1)] = m.group(2).strip()
+        doc = re.match(r"\s+#:\s?(.*)$", line)
+        if doc:
+            above.append(doc.group(1).strip())
+            continue
+        m = re.match(r"\s+(\w+)\s*:\s*[^=]+?(=.*)?$", line)
+        if m and not line.lstrip().startswith(("def ", "return", "#")):
+            tail = re.match(r"\s+\w+\s*:[^#]*#\s*(.+)$", line)
+            if above:
+                out[m.group(1)] = " ".join(above)
+            elif tail:
+                out[m.group(1)] = tail.group(1).strip()
+        above = []
     return out
 
 

@@ -58,3 +58,15 @@ def test_config_needs_one_of_its_options(capsys):
     with pytest.raises(SystemExit) as exc:
         main(["config"])
     assert exc.value.code == 2
+
+
+def test_every_key_says_what_it_means():
+    missing = [r.key for cls in (MissionConfig, EnvConfig) for _, _, rows in sections(cls) for r in rows
+               if not r.meaning]
+    assert not missing, f"document these keys (rng_field(doc=...) or a '#: text' line above the field): {missing}"
+
+
+def test_a_sphinx_style_comment_above_a_field_is_its_meaning():
+    text = reference_markdown()
+    row = "| `drivers.limo.baudrate` | int | `460800` | [1200, 4000000] | - | serial speed (the Limo uses 460800 8N1) |"
+    assert row in text
