@@ -147,9 +147,16 @@ def _monitor_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--duration", type=float, default=None, metavar="S",
                    help="seconds to collect (--once: default 2) or to run the live view (default: until Ctrl-C)")
     p.add_argument("--interval", type=float, default=1.0, metavar="S", help="live view refresh period")
+    p.add_argument("--foxglove", action="store_true", help="serve the telemetry to Foxglove over its WebSocket "
+                   "protocol instead of the dashboard (needs the viz extra; layout deploy/foxglove-layout.json)")
+    p.add_argument("--port", type=int, default=8765, help="--foxglove: WebSocket port (default 8765)")
+    p.add_argument("--host", default="127.0.0.1", help="--foxglove: address to serve on (default 127.0.0.1)")
 
 
 def _monitor_run(args: argparse.Namespace) -> int:
+    if args.foxglove:
+        from mission.foxglove import run_cli
+        return run_cli(args)
     from mission.monitor import run
     return run(args)
 
@@ -237,9 +244,15 @@ def _replay_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--plume-range", type=float, nargs=2, default=None, metavar=("LO", "HI"),
                    help="fixed colour scale of the plume in mg/m^3, so figures of several runs compare "
                         "(default: the run's own peak rounded up to a power of ten, 4 decades deep)")
+    p.add_argument("--mcap", default=None, metavar="FILE", help="instead, convert the log into an MCAP file with "
+                   "the Foxglove live view's channels (needs the viz extra)")
+    p.add_argument("--force", action="store_true", help="--mcap: overwrite an existing FILE")
 
 
 def _replay_run(args: argparse.Namespace) -> int:
+    if args.mcap:
+        from mission.mcap_export import run_cli as mcap_cli
+        return mcap_cli(args)
     from mission.replay import run_cli
     return run_cli(args)
 

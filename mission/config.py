@@ -22,6 +22,7 @@ from drivers.zenoh_pose import ZenohPoseConfig
 from drivers.zenoh_session import ZenohSessionConfig
 from fieldste.config import ConfigError, EnvConfig, from_dict, load_env_config, read_yaml, rng_field, to_dict
 from fieldste.units import co2_mg_m3_per_ppm
+from mission.ros2_out import Ros2OutConfig
 
 DEFAULT_CONFIG_PATH = Path(__file__).resolve().parent / "default_config.yaml"
 POLICY_NAMES = ("infotaxis", "entrotaxis", "onnx")
@@ -282,6 +283,7 @@ class MissionConfig:
     motion: MoveLimits = field(default_factory=MoveLimits)
     failsafe: FailsafeConfig = field(default_factory=FailsafeConfig)
     telemetry: TelemetryConfig = field(default_factory=TelemetryConfig)
+    ros2_out: Ros2OutConfig = field(default_factory=Ros2OutConfig)   # estimate + path for RViz 2 (ros2_out.py)
     #: where run folders go and how the log is written
     log: LogConfig = field(default_factory=LogConfig)
 
