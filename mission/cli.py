@@ -105,8 +105,8 @@ def _evaluate_run(args: argparse.Namespace) -> int:
     if args.headings is not None:
         _positive("--headings", args.headings)
     if args.png:
-        from mission.plot import _mpl
-        _mpl()                                        # no matplotlib: say so before the run, not after it
+        from mission.plot import require_matplotlib
+        require_matplotlib()                          # no matplotlib: say so before the run, not after it
     scs = load_scenarios_for(args.env, args.episodes, args.seed, args.scenarios)
     kwargs = {"n_headings": args.headings} if args.headings is not None else {}
     summary = evaluate(args.env, args.policy, scs, args.seed, workers=args.workers, policy_kwargs=kwargs,

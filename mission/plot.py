@@ -44,6 +44,12 @@ def _mpl():
     return matplotlib, Figure, FigureCanvasAgg
 
 
+def require_matplotlib() -> None:
+    """Raise :class:`PlotUnavailable` now if matplotlib is missing (call it before long work that ends in a
+    figure)."""
+    _mpl()
+
+
 def new_figure(width_in: float, height_in: float):
     """A matplotlib Figure with its own Agg canvas."""
     _, Figure, FigureCanvasAgg = _mpl()
@@ -394,7 +400,6 @@ def read_png_size(data: bytes) -> Tuple[int, int]:
     return int(w), int(h)
 
 
-__all__ = ["MissionFigure", "PlotUnavailable", "save_mission_png", "save_evaluation_png", "mission_plot",
-           "evaluation_plot", "wilson_interval",
-           "mean_interval", "ellipse_xy", "weighted_cov_xy", "label_interval", "plume_scale", "new_figure",
-           "save_png", "read_png_size"]
+__all__ = ["MissionFigure", "PlotUnavailable", "require_matplotlib", "save_mission_png", "save_evaluation_png",
+           "mission_plot", "evaluation_plot", "wilson_interval", "mean_interval", "ellipse_xy", "weighted_cov_xy",
+           "label_interval", "plume_scale", "new_figure", "save_png", "read_png_size"]

@@ -187,7 +187,9 @@ def mission_figure(log: LogContents, pf: Optional[ParticleFilter] = None,
 
 
 def run_cli(args: Any) -> int:
-    from mission.plot import save_mission_png
+    from mission.plot import require_matplotlib, save_mission_png
+    if getattr(args, "png", None):
+        require_matplotlib()
     log = read_log(args.log)
     try:
         rep = replay(args.log, tol=args.tol, log=log)

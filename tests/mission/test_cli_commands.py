@@ -118,3 +118,15 @@ def test_every_help_shows_defaults_and_one_example(name, capsys):
         d = action.default
         if action.option_strings and not (d is None or d is False or d is argparse.SUPPRESS):
             assert "default" in fmt._get_help_string(action), f"{name} {action.option_strings[-1]} hides its default"
+
+
+def test_without_matplotlib_a_figure_option_says_how_to_install_it_before_any_work(tmp_path):
+    import subprocess
+    import sys
+    code = ("import sys; sys.modules['matplotlib'] = None\n"          # as on the robot: no plot extra
+            "from mission.cli import main\n"
+            f"sys.exit(main(['evaluate', '--env', 'env1', '--episodes', '1', '--png', {str(tmp_path / 'e.png')!r}]))")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 2 and "Traceback" not in res.stderr
+    assert "figures need matplotlib, the optional 'plot' extra: pip install 'fieldste[plot]'" in res.stderr
+    assert "episodes" not in res.stdout                                 # it stopped before evaluating
