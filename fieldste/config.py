@@ -201,6 +201,7 @@ class FilterConfig:
                                         doc="acceptance rate the adaptive proposal scale steers toward")
     mcmc_min_std_frac: float = rng_field(0.25, lo=0.0, hi=100.0,
                                          doc="proposal std floor per position axis, as a fraction of stop_std_m")
+    #: a sharp reading enters in likelihood increments, resampled and moved between them (docs/conventions.md)
     tempering: bool = True
     max_temper_stages: int = rng_field(50, lo=1, hi=10_000, doc="most tempering increments per measurement")
     stop_std_m: float = rng_field(0.1, lo=1e-6, doc="converged when sqrt(var_x + var_y) < this (m)")
