@@ -130,3 +130,20 @@ def test_without_matplotlib_a_figure_option_says_how_to_install_it_before_any_wo
     assert res.returncode == 2 and "Traceback" not in res.stderr
     assert "figures need matplotlib, the optional 'plot' extra: pip install 'fieldste[plot]'" in res.stderr
     assert "episodes" not in res.stdout                                 # it stopped before evaluating
+
+
+def test_replay_png_of_a_real_mission_draws_no_truth(tmp_path, capsys):
+    demo = tmp_path / "demo"
+    assert main(["demo", "--out", str(demo), "--max-steps", "3"]) == 0
+    lines = (demo / "mission.jsonl").read_text().splitlines()
+    header = json.loads(lines[0])
+    header["truth"] = None                                   # a real mission logs no simulated truth
+    header["driver_kind"] = "real"
+    real = tmp_path / "real.jsonl"
+    real.write_text("\n".join([json.dumps(header)] + lines[1:]) + "\n")
+    from mission.replay import mission_figure
+    fig = mission_figure(read_log(real))
+    assert fig.source_xy_m is None and fig.concentration is None and "real drivers" in fig.title
+    capsys.readouterr()
+    assert main(["replay", str(real), "--png", str(tmp_path / "real.png")]) == 0
+    assert "MATCH" in capsys.readouterr().out and read_png_size((tmp_path / "real.png").read_bytes()) == (1300, 650)
