@@ -210,8 +210,6 @@ def mission_plot(fig: MissionFigure):
         cb.set_label("true mean concentration (mg/m^3, log scale)")
     else:
         ax.set_facecolor("#f4f4f4")
-        ax.text(0.5, 0.01, "real mission: the true plume and source are unknown", transform=ax.transAxes,
-                ha="center", va="bottom", fontsize=9, color="0.35")
     ax.add_patch(mpl.patches.Rectangle((0, 0), w, h, fill=False, ec="black", lw=1.5, zorder=2))
     traj = np.asarray(fig.trajectory_xy_m, float).reshape(-1, 2)
     pts = None
@@ -230,6 +228,8 @@ def mission_plot(fig: MissionFigure):
     cov = _belief_cov(fig)
     _draw_belief(ax, fig, pts, cov, 3.0, legend=True)
     caption = f"search area {w:g} m x {h:g} m"
+    if fig.concentration is None:
+        caption += "\nreal mission: the true plume and source are unknown"
     if fig.wind_m_s_deg is not None:
         caption += "\n" + _wind_arrow(ax, fig)
     pad = 0.02 * max(w, h)

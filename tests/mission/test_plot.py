@@ -91,7 +91,7 @@ def test_a_real_mission_figure_draws_no_plume_and_no_true_source(tmp_path):
     assert len(fig.axes) == 2                                            # no colour bar
     labels = [t.get_text() for t in fig.legends[0].get_texts()]
     assert "true source" not in labels and "estimate 1-sigma ellipse" in labels
-    assert "real mission: the true plume and source are unknown" in [t.get_text() for t in fig.axes[0].texts]
+    assert "real mission: the true plume and source are unknown" in fig.axes[0].get_title()
 
 
 def _summary(n_ok, n_fail, policy="infotaxis"):
