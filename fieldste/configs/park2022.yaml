@@ -1,7 +1,7 @@
 # The test protocol of Park, Ladosz & Oh (RA-L 2022; code mkpark2017/gym_ste_v2 + IROS_RDDPG-STE), as recorded in
-# shared/benchmarks/park2022/README.md. Every difference from Table I: docs/conventions.md, "park2022".
+# fieldste/benchmarks/park2022/README.md. Every difference from Table I: docs/conventions.md, "park2022".
 # Noise (s_env, s_m) = (0.2, 0.1): their config (and their filter's) value. Run it on their fixed test set,
-# shared/benchmarks/park2022/scenarios.jsonl; the plume ranges below are their training distribution.
+# --scenarios park2022 (fieldste/benchmarks/park2022/); the plume ranges below are their training distribution.
 # 300 steps is their DRL test limit; their infotaxis/entrotaxis tests stop at 150 (evaluate --max-steps 150).
 name: park2022
 area_m: [60.0, 60.0]

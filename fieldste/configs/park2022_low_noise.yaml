@@ -1,7 +1,7 @@
 # The test protocol of Park, Ladosz & Oh (RA-L 2022; code mkpark2017/gym_ste_v2 + IROS_RDDPG-STE), as recorded in
-# shared/benchmarks/park2022/README.md. Every difference from Table I: docs/conventions.md, "park2022".
+# fieldste/benchmarks/park2022/README.md. Every difference from Table I: docs/conventions.md, "park2022".
 # Noise (s_env, s_m) = (0.1, 0.05): the generator hard-coded in their code from 21 Feb 2022 on (their filter kept
-# (0.2, 0.1); ours models the generator). Run it on their fixed test set, shared/benchmarks/park2022/scenarios.jsonl.
+# (0.2, 0.1); ours models the generator). Run it on their fixed test set, --scenarios park2022.
 # 300 steps is their DRL test limit; their infotaxis/entrotaxis tests stop at 150 (evaluate --max-steps 150).
 name: park2022_low_noise
 area_m: [60.0, 60.0]

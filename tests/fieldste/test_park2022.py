@@ -3,13 +3,13 @@
 import dataclasses
 import json
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
 from scipy import integrate
 from scipy.stats import norm
 
+from fieldste.benchmarks import scenario_file
 from fieldste.config import ConfigError, EnvConfig, from_dict, load_env_config, to_dict
 from fieldste.env import BatchSTEEnv
 from fieldste.evaluate import compare_episodes, format_park_table, read_park_results, with_max_steps
@@ -37,7 +37,6 @@ from mission.cli import main
 
 PARK = load_env_config("park2022")
 LOW = load_env_config("park2022_low_noise")
-PARK_SET = Path(__file__).resolve().parents[3] / "shared" / "benchmarks" / "park2022" / "scenarios.jsonl"
 SC = Scenario((30.0, 30.0), (10.0, 50.0), 2000.0, 1000.0, 10.0, 2.0, 310.0, 4)
 
 
@@ -96,9 +95,7 @@ def test_park_options_are_validated_with_the_key_path(base, section, key, value,
 
 
 def test_their_test_set_lies_inside_the_park2022_area_and_ranges():
-    if not PARK_SET.exists():
-        pytest.skip("shared/ benchmark not present")
-    scs = read_scenarios(PARK_SET)
+    scs = read_scenarios(scenario_file("park2022"))
     assert len(scs) == 1000
     for sc in scs:
         sc.check_inside(PARK)
