@@ -12,9 +12,10 @@ redrawn until ``z >= 0``. Its likelihood is the exact marginal
     p(z | C') = 1 / (Phi(C' / sigma_env) Phi(1 / beta)) * int_0^inf phi_sigma_env(c - C') phi((z - c) / (beta c))
                 / (beta c) dc
 
-(the second truncation's normaliser P(z >= 0 | c1) = Phi(1 / beta) is the same for every c1 > 0), evaluated by
-Gauss-Hermite quadrature importance-weighted on the Gaussian product of the two factors in c
-(:data:`PARK_NODES` nodes; relative error below 1e-3 where the density matters, see the tests).
+(the second truncation's normaliser P(z >= 0 | c1) = Phi(1 / beta) is the same for every c1 > 0). The integral is
+computed by Gauss-Hermite quadrature centred on the integrand's mode (:func:`park_log_likelihood_quadrature`) once
+per (sigma_env, beta) on a grid, and interpolated from that table (:func:`park_log_likelihood`); errors against
+direct integration are pinned by the tests (docs/conventions.md, "park2022").
 
 :func:`measure` and :func:`sensor_log_likelihood` dispatch on a :class:`fieldste.config.SensorConfig`; the
 ``gaussian`` functions keep their scalar signatures.
@@ -28,8 +29,6 @@ import numpy as np
 from scipy.special import log_ndtr
 
 _HALF_LOG_2PI = 0.5 * np.log(2.0 * np.pi)
-
-MODELS = ("gaussian", "park_truncated")
 
 PARK_NODES = 12
 """Gauss-Hermite nodes of the ``park_truncated`` likelihood."""
