@@ -183,8 +183,9 @@ def mixture_features(mix: Mixture) -> np.ndarray:
 
 
 def wind_feature(plume, cfg: EnvConfig) -> np.ndarray:
-    """``(V / V_max) (sin chi, -cos chi)``: where the plume extends (eq. 1), ``(B, 2)``."""
-    v = np.asarray(plume.V_m_s, float) / max(cfg.plume.V_m_s[1], 1e-12)
+    """``(V / V_max) (sin chi, -cos chi)``: where the plume extends (eq. 1), ``(B, 2)``. V_max is the top of the
+    wind range plus the measured wind's speed error (``wind_noise.speed_m_s``), so a reading never maps past 1."""
+    v = np.asarray(plume.V_m_s, float) / max(cfg.plume.V_m_s[1] + cfg.wind_noise.speed_m_s, 1e-12)
     chi = np.asarray(plume.chi_rad, float)
     return np.stack([v * np.sin(chi), -v * np.cos(chi)], axis=-1)
 

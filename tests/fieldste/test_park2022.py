@@ -333,3 +333,13 @@ def test_park2022_json_is_the_same_with_any_number_of_workers():
         return [{k: v for k, v in e.items() if k != "decision_ms_median"} for e in d.pop("episodes_detail")], d
 
     assert run(1) == run(2)
+
+
+def test_a_measured_wind_above_the_range_still_maps_inside_the_unit_feature():
+    from fieldste.features import wind_feature
+    from fieldste.filter import PlumeParams
+    top = PlumeParams(np.ones(1), np.ones(1), np.array([4.1]), np.array([0.3]))
+    assert np.linalg.norm(wind_feature(top, PARK)[0]) == pytest.approx(1.0)
+    env1 = load_env_config("env1")
+    five = PlumeParams(np.ones(1), np.ones(1), np.array([5.0]), np.array([0.3]))
+    assert np.linalg.norm(wind_feature(five, env1)[0]) == pytest.approx(1.0)   # Table I envs unchanged
