@@ -246,7 +246,8 @@ class RewardConfig:
     found: float = 10.0
     #: reward when the robot leaves the area (eq. 23)
     out_of_bounds: float = -5.0
-    trace_floor_m2: float = rng_field(1.0, lo=1e-9, doc="tr(Cov) is floored at this before inverting (eq. 22)")
+    trace_floor_steps2: float = rng_field(6.25, lo=1e-9,
+                                          doc="tr(Cov_xy) / k^2 is floored at this before inverting (eq. 22), step^2")
 
 
 @dataclass(frozen=True)

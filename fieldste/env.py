@@ -6,8 +6,8 @@ and ``info["final_*"]``, and the returned observation is the first of its next e
 single-environment ``gymnasium.Env`` on the same functions (``B = 1``, no auto-reset).
 
 One step (docs/conventions.md): heading a_t (radians, wrapped) -> r_{t+1} = r_t + k (cos a, sin a) (eq. 14);
-the step reward is computed on the belief the action was chosen on: I(r_{t+1}) (eq. 19) + d / max(tr Cov_xy,
-floor) with d = -|r_hat_s - r_{t+1}| (eq. 20, 22); leaving the area ends the episode with -5; otherwise the agent
+the step reward is computed on the belief the action was chosen on: I(r_{t+1}) (eq. 19) + (d / k) / max(tr Cov_xy /
+k^2, floor) with d = -|r_hat_s - r_{t+1}| (eq. 20, 22); leaving the area ends the episode with -5; otherwise the agent
 moves, measures, and the filter updates; convergence (std_xy < stop_std_m with enough distinct particles) ends
 it, with +10 when the estimate is within the success radius (eq. 23): the one success rule of fieldste.episode.
 ``terminated`` = converged or out of bounds; ``truncated`` = step limit.
@@ -178,7 +178,7 @@ class BatchSTEEnv:
         mi = mutual_information(c, logw, self.cfg.sensor, self.cfg.info)[:, 0]
         d = distance_term(self.mean[:, :2], new_xy)
         return {"mi": mi, "distance": d, "trace_xy": trace,
-                "step_reward": active_perception_reward(mi, trace, d, self.cfg.reward)}
+                "step_reward": active_perception_reward(mi, trace, d, self.cfg.step_m, self.cfg.reward)}
 
     def step(self, actions):
         cfg = self.cfg

@@ -56,10 +56,14 @@ def test_reward_terms_follow_eq_20_to_23():
     assert d[0] == pytest.approx(-5.0)
     # away from the origin: |estimate - position|, not |estimate + position|
     assert distance_term(np.array([[13.0, 24.0]]), np.array([[10.0, 20.0]]))[0] == pytest.approx(-5.0)
-    r = active_perception_reward(np.array([0.2]), np.array([10.0]), d, CFG.reward)
-    assert r[0] == pytest.approx(0.2 - 0.5)
-    r_small = active_perception_reward(np.array([0.2]), np.array([1e-6]), d, CFG.reward)
-    assert r_small[0] == pytest.approx(0.2 - 5.0 / CFG.reward.trace_floor_m2)
+    k = CFG.step_m
+    # a wide belief (tr = 100 m^2, 25 step^2): eq. 22 up to the constant k, I + k d / tr
+    r = active_perception_reward(np.array([0.2]), np.array([100.0]), d, k, CFG.reward)
+    assert r[0] == pytest.approx(0.2 - k * 5.0 / 100.0)
+    # a tight one: the trace is floored at 6.25 step^2, so a step costs (steps to the estimate) / 6.25
+    r_small = active_perception_reward(np.array([0.2]), np.array([1e-6]), d, k, CFG.reward)
+    assert CFG.reward.trace_floor_steps2 == 6.25
+    assert r_small[0] == pytest.approx(0.2 - (5.0 / k) / 6.25)
     e = extrinsic_reward(np.array([0.1, 0.1, 0.1]), np.array([True, False, False]),
                          np.array([False, True, False]), CFG.reward)
     np.testing.assert_allclose(e, [10.0, -5.0, 0.1])
