@@ -1,11 +1,21 @@
 """An AgileX Limo base on the slave side of a pty, speaking the real 14-byte serial protocol.
 
 The emulator thread (``fieldste-limo-emu``) parses host frames with the driver's own :class:`FrameParser`,
-enters command mode on 0x421, takes 0x111 velocity commands (ignored outside command mode, under E-stop or a
-motor fault), integrates a differential-drive model with acceleration limits into the shared
-:class:`RobotState`, and emits 0x211, 0x221, 0x311 (wheel travel in mm), 0x321, 0x322 and 0x323 at
-``rate_hz``. A command watchdog zeroes the command when no 0x111 arrives for ``watchdog_s``.
+enters command mode on 0x421, takes 0x111 velocity commands (ignored outside command mode, under E-stop, a
+vehicle exception or a motor fault), integrates a drive model with acceleration limits into the shared
+:class:`RobotState` at ``rate_hz``, and sends each frame id at its own period, one frame at a time, with the ids
+phase-shifted so they interleave as on the real base (:data:`FRAME_PERIODS_S`: 0x211 at 20 Hz, 0x221, 0x311,
+0x321-0x323 and the per-motor 0x251-0x254 at 50 Hz, 0x261-0x264 at 10 Hz; the periods scale with 50 / rate_hz).
+A command watchdog zeroes the command when no 0x111 arrives for ``watchdog_s``.
+
+Motion modes (``LimoFaults.motion_mode``, reported in byte 6 of 0x211): differential and mecanum follow
+(v, w); Ackermann ignores w (it cannot turn in place) and turns by the steering field, w = v tan(steer) / 0.2 m.
 :class:`LimoFaults` may be changed while it runs.
+
+The 0x25x/0x26x payloads follow the generic AgileX CAN layout (0x25x: rpm int16, current 0.1 A int16, pulse
+count int32; 0x26x: driver voltage 0.1 V uint16, driver temperature int16 C, motor temperature int8, driver
+status byte): the Limo drivers parse neither, so their exact meaning is UNVERIFIED and only their presence on
+the wire matters here.
 """
 
 from __future__ import annotations
@@ -15,9 +25,10 @@ import errno
 import fcntl
 import math
 import os
+import struct
 import threading
 from dataclasses import dataclass
-from typing import Deque, List, Optional, Tuple
+from typing import Deque, Dict, List, Optional, Tuple
 
 from drivers.interfaces import Clock, MonotonicClock
 from drivers.limo import protocol as p
@@ -25,23 +36,40 @@ from sim.ptylink import PtyLink
 from sim.world import RobotState
 
 TRACK_M = 0.172            # Limo track width (hardware-protocols.md 1.5)
+WHEELBASE_M = 0.2
+WHEEL_RADIUS_M = 0.045
 GRAVITY_MPS2 = 9.81
+
+# Period of each frame id at rate_hz = 50 (the periods scale with 50 / rate_hz)
+FRAME_PERIODS_S: Dict[int, float] = {
+    p.ID_SYSTEM_STATE: 0.05,
+    p.ID_MOTION_STATE: 0.02,
+    p.ID_ODOMETRY: 0.02,
+    p.ID_IMU_ACCEL: 0.02, p.ID_IMU_GYRO: 0.02, p.ID_IMU_EULER: 0.02,
+    **{i: 0.02 for i in p.ID_ACTUATOR_HS},
+    **{i: 0.1 for i in p.ID_ACTUATOR_LS},
+}
 
 
 @dataclass
 class LimoFaults:
-    """Fault knobs, read by the emulator thread on every tick (assign fields while it runs)."""
+    """Fault knobs, read by the emulator thread on every frame (assign fields while it runs)."""
 
     drop_outgoing: bool = False              # send nothing at all (a mute base)
     drop_ids: Tuple[int, ...] = ()           # never send these frame ids (e.g. (0x211,))
     ignore_enable: bool = False              # 0x421 does not enter command mode
+    silent_until_enabled: bool = False       # send nothing until the first 0x421 arrives
+    enabled_control_mode: int = p.CONTROL_MODE_COMMAND   # control_mode reported once enabled (1, or 2 = UART)
+    motion_mode: int = p.MOTION_MODE_DIFF    # byte 6 of 0x211; Ackermann (1) cannot turn in place
     corrupt_checksum: bool = False           # every outgoing frame carries a wrong checksum
     corrupt_every_n: int = 0                 # every n-th outgoing frame carries a wrong checksum (0: off)
-    garbage: bytes = b""                     # bytes written before the frames of a tick ...
-    garbage_every_n: int = 1                 # ... of every n-th tick
+    garbage: bytes = b""                     # bytes written before ...
+    garbage_every_n: int = 1                 # ... every n-th outgoing frame
     delay_s: float = 0.0                     # latency added to every outgoing byte
     estop: bool = False                      # vehicle_state=1; motion refused and braked
+    vehicle_exception: bool = False          # vehicle_state=2; motion refused and braked
     error_bits: int = 0                      # OR'ed into error_code (protocol.ERROR_*); motor bits: no motion
+    glitch_error_bits: int = 0               # OR'ed into the NEXT 0x211 only, then reset to 0 (one bad frame)
     battery_v: float = 12.3
     disconnect: bool = False                 # close the pty (permanent for this emulator)
 
@@ -81,8 +109,17 @@ class LimoEmulator:
         self._right_mm = 0.0
         self._sent = 0
         self._ticks = 0
+        self._rpm = 0.0
+        scale = 50.0 / self.rate_hz
+        ids = list(FRAME_PERIODS_S)
+        self._periods = {i: FRAME_PERIODS_S[i] * scale for i in ids}
+        # phase offsets spread the ids over the shortest period, so frames interleave instead of bursting
+        self._phase = {i: k * min(self._periods.values()) / len(ids) for k, i in enumerate(ids)}
+        self._due: Dict[int, float] = {}
+        self.frames_sent_by_id: Dict[int, int] = {i: 0 for i in ids}
         self.frames_dropped = 0
         self.disconnected = False
+        self.enabled_seen = False
 
     # ----------------------------------------------------------------------------------- lifecycle
 
@@ -138,6 +175,7 @@ class LimoEmulator:
         period = 1.0 / self.rate_hz
         last_tick = self.clock.now()
         next_tick = last_tick
+        self._due = {i: last_tick + self._phase[i] for i in self._periods}
         link = self._link
         assert link is not None
         while not self._stop_evt.is_set():
@@ -148,7 +186,8 @@ class LimoEmulator:
                 self._stop_evt.wait(0.02)
                 continue
             now = self.clock.now()
-            wait = max(0.0, min(next_tick - now, 0.02))
+            soonest = min(next_tick, min(self._due.values()))
+            wait = max(0.0, min(soonest - now, 0.02))
             if self._pending:
                 wait = max(0.0, min(wait, self._pending[0][0] - now))
             data = link.read(4096, timeout_s=wait)
@@ -159,11 +198,18 @@ class LimoEmulator:
                 for frame in frames:
                     self._on_frame(now, frame)
             if now >= next_tick:
-                self._tick(now, now - last_tick)
+                self._tick(now - last_tick)
                 last_tick = now
                 next_tick += period
                 if next_tick < now:
                     next_tick = now + period
+            for msg_id in sorted(self._due, key=self._due.__getitem__):
+                due = self._due[msg_id]
+                if due > now:
+                    continue
+                self._emit(now, msg_id, self._frame(msg_id))
+                nxt = due + self._periods[msg_id]
+                self._due[msg_id] = nxt if nxt > now else now + self._periods[msg_id]
             self._flush(now)
 
     def _on_frame(self, now: float, frame: p.Frame) -> None:
@@ -171,25 +217,33 @@ class LimoEmulator:
             self._received.append((now, frame))
         msg = p.decode_message(frame)
         if isinstance(msg, p.ControlModeConfig):
-            known = (p.CONTROL_MODE_RC, p.CONTROL_MODE_COMMAND)
-            if not self.faults.ignore_enable and msg.control_mode in known:
-                self.control_mode = msg.control_mode
+            self.enabled_seen = True
+            if not self.faults.ignore_enable and msg.control_mode == p.CONTROL_MODE_COMMAND:
+                self.control_mode = self.faults.enabled_control_mode
+            elif not self.faults.ignore_enable and msg.control_mode == p.CONTROL_MODE_RC:
+                self.control_mode = p.CONTROL_MODE_RC
         elif isinstance(msg, p.MotionCommand):
             self.last_command = msg
-            if self.control_mode == p.CONTROL_MODE_COMMAND and not self._motion_refused():
+            if self.control_mode != p.CONTROL_MODE_RC and not self._motion_refused():
                 lin = max(-self.max_linear_mps, min(self.max_linear_mps, msg.linear_mps))
-                ang = max(-self.max_angular_radps, min(self.max_angular_radps, msg.angular_radps))
+                if self.faults.motion_mode == p.MOTION_MODE_ACKERMANN:
+                    ang = lin * math.tan(max(-0.48869, min(0.48869, msg.steering_rad))) / WHEELBASE_M
+                else:
+                    ang = msg.angular_radps
+                ang = max(-self.max_angular_radps, min(self.max_angular_radps, ang))
                 self._cmd = (lin, ang)
                 self._last_cmd_t = now
 
     def _motion_refused(self) -> bool:
-        return self.faults.estop or bool(self.faults.error_bits & p.MOTION_BLOCKING_ERRORS)
+        f = self.faults
+        return f.estop or f.vehicle_exception or bool(f.error_bits & p.MOTION_BLOCKING_ERRORS)
 
-    def _tick(self, now: float, dt: float) -> None:
+    def _tick(self, dt: float) -> None:
         dt = max(0.0, min(dt, 0.2))
+        now = self.clock.now()
         if now - self._last_cmd_t > self.watchdog_s or self._motion_refused():
             self._cmd = (0.0, 0.0)
-        if self.faults.estop:
+        if self.faults.estop or self.faults.vehicle_exception:
             self.linear_mps = self.angular_radps = 0.0          # E-stop brakes at once
         prev_v = self.linear_mps
         self.linear_mps = _approach(self.linear_mps, self._cmd[0], self.max_linear_accel_mps2 * dt)
@@ -201,40 +255,47 @@ class LimoEmulator:
         self._left_mm += (v - 0.5 * w * TRACK_M) * dt * 1000.0
         self._right_mm += (v + 0.5 * w * TRACK_M) * dt * 1000.0
         self._accel_x = (v - prev_v) / dt if dt > 0 else 0.0
-        self._emit(now, self._frames(self.state.get()[2]))
+        self._rpm = v / WHEEL_RADIUS_M * 60.0 / (2.0 * math.pi)
 
-    def _frames(self, yaw_rad: float) -> List[bytes]:
+    def _frame(self, msg_id: int) -> bytes:
         f = self.faults
-        vehicle = p.VEHICLE_ESTOP if f.estop else p.VEHICLE_NORMAL
-        sys_state = p.SystemState(vehicle, self.control_mode, f.battery_v, f.error_bits & 0xFFFF,
-                                  p.MOTION_MODE_DIFF)
         v, w = self.linear_mps, self.angular_radps
-        return [
-            p.encode_system_state(sys_state),
-            p.encode_motion_state(p.MotionState(v, w, 0.0, 0.0)),
-            p.encode_odometry(p.Odometry(int(round(self._left_mm)), int(round(self._right_mm)))),
-            p.encode_imu_accel(p.ImuAccel(self._accel_x, v * w, GRAVITY_MPS2)),
-            p.encode_imu_gyro(p.ImuGyro(0.0, 0.0, math.degrees(w))),
-            p.encode_imu_euler(p.ImuEuler(math.degrees(yaw_rad), 0.0, 0.0)),
-        ]
+        if msg_id == p.ID_SYSTEM_STATE:
+            vehicle = (p.VEHICLE_ESTOP if f.estop else p.VEHICLE_EXCEPTION if f.vehicle_exception
+                       else p.VEHICLE_NORMAL)
+            bits = (f.error_bits | f.glitch_error_bits) & 0xFFFF
+            f.glitch_error_bits = 0
+            return p.encode_system_state(p.SystemState(vehicle, self.control_mode, f.battery_v, bits,
+                                                       f.motion_mode))
+        if msg_id == p.ID_MOTION_STATE:
+            return p.encode_motion_state(p.MotionState(v, w, 0.0, 0.0))
+        if msg_id == p.ID_ODOMETRY:
+            return p.encode_odometry(p.Odometry(int(round(self._left_mm)), int(round(self._right_mm))))
+        if msg_id == p.ID_IMU_ACCEL:
+            return p.encode_imu_accel(p.ImuAccel(self._accel_x, v * w, GRAVITY_MPS2))
+        if msg_id == p.ID_IMU_GYRO:
+            return p.encode_imu_gyro(p.ImuGyro(0.0, 0.0, math.degrees(w)))
+        if msg_id == p.ID_IMU_EULER:
+            yaw = math.degrees(math.atan2(math.sin(self.state.get()[2]), math.cos(self.state.get()[2])))
+            return p.encode_imu_euler(p.ImuEuler(yaw, 0.0, 0.0))
+        if msg_id in p.ID_ACTUATOR_HS:
+            rpm = max(-32768, min(32767, int(round(self._rpm))))
+            return p.encode_frame(msg_id, struct.pack(">hhi", rpm, 5, 0))
+        return p.encode_frame(msg_id, struct.pack(">Hhbbxx", int(round(f.battery_v * 10)), 30, 30, 0))
 
-    def _emit(self, now: float, frames: List[bytes]) -> None:
+    def _emit(self, now: float, msg_id: int, raw: bytes) -> None:
         f = self.faults
-        if f.drop_outgoing:
-            self.frames_dropped += len(frames)
+        if f.drop_outgoing or (f.silent_until_enabled and not self.enabled_seen) or msg_id in f.drop_ids:
+            self.frames_dropped += 1
             return
         self._ticks += 1
         out = bytearray(f.garbage if f.garbage_every_n > 0 and self._ticks % f.garbage_every_n == 0 else b"")
-        for raw in frames:
-            if (raw[2] << 8 | raw[3]) in f.drop_ids:
-                self.frames_dropped += 1
-                continue
-            self._sent += 1
-            if f.corrupt_checksum or (f.corrupt_every_n > 0 and self._sent % f.corrupt_every_n == 0):
-                raw = raw[:-1] + bytes(((raw[-1] + 0x5A) & 0xFF,))
-            out += raw
-        if out:
-            self._pending.append((now + max(0.0, f.delay_s), bytes(out)))
+        self._sent += 1
+        self.frames_sent_by_id[msg_id] = self.frames_sent_by_id.get(msg_id, 0) + 1
+        if f.corrupt_checksum or (f.corrupt_every_n > 0 and self._sent % f.corrupt_every_n == 0):
+            raw = raw[:-1] + bytes(((raw[-1] + 0x5A) & 0xFF,))
+        out += raw
+        self._pending.append((now + max(0.0, f.delay_s), bytes(out)))
 
     def _flush(self, now: float) -> None:
         link = self._link

@@ -5,7 +5,14 @@ Every frame is 14 bytes in both directions (hardware-protocols.md section 1.3)::
     55 0E | id_hi id_lo | d0 .. d7 | count | checksum      checksum = (d0 + .. + d7) mod 256
 
 Multi-byte fields are big-endian and signed unless stated. Velocities are SI x1000 (int16); the encoder
-ROUNDS and clamps to int16, where the vendor's C++ truncates (0.58 m/s -> 580, not 579).
+ROUNDS and clamps to int16, where the vendor's C++ truncates toward zero: 2.01 rad/s x 1000 is
+2009.9999999999998 in binary64, so the vendor sends 2009 and we send 2010 (0.58 x 1000 is exactly 580.0, the
+same either way).
+
+The checksum covers the payload only, not the id byte: one bit flip in the id can turn one frame type into
+another with a valid checksum. Every received frame therefore also passes a per-type plausibility check
+(:func:`implausible_reason`) before it is used, and a frame that fails either check is re-scanned from its next
+0x55 (:class:`FrameParser`).
 """
 
 from __future__ import annotations
@@ -97,7 +104,8 @@ def encode_frame(msg_id: int, data8: bytes, count: int = 0) -> bytes:
 
 
 def decode_frame(raw: bytes) -> Frame:
-    """Check and split one complete 14-byte frame; ``ValueError`` naming what is wrong otherwise."""
+    """Check and split one complete 14-byte frame; ``ValueError`` naming what is wrong otherwise (length,
+    either header byte, checksum). Plausibility is a separate check (:func:`implausible_reason`)."""
     raw = bytes(raw)
     if len(raw) != FRAME_SIZE:
         raise ValueError(f"frame is {len(raw)} bytes, expected {FRAME_SIZE}")
@@ -346,70 +354,130 @@ def decode_message(frame: Frame) -> Optional[Message]:
     return decoder(frame.data) if decoder is not None else None
 
 
+# ----------------------------------------------------------------------------------- plausibility
+
+ID_ACTUATOR_HS = (0x251, 0x252, 0x253, 0x254)   # per-motor high-speed state (the drivers parse nothing)
+ID_ACTUATOR_LS = (0x261, 0x262, 0x263, 0x264)   # per-motor low-speed state (the drivers parse nothing)
+
+KNOWN_ERROR_BITS = 0x03FF
+MAX_BATTERY_V = 30.0            # the Limo runs on a 3S pack (about 12 V); anything above is not a battery
+MAX_LINEAR_MPS = 3.0            # the Limo tops out near 1 m/s: a bigger measured speed is not a real reading
+MAX_ANGULAR_RADPS = 10.0
+MAX_STEERING_RAD = 1.5
+MAX_ACCEL_MPS2 = 160.0          # 16 g, a typical IMU full scale
+MOTION_MODES = (MOTION_MODE_DIFF, MOTION_MODE_ACKERMANN, MOTION_MODE_MECANUM, MOTION_MODE_UNKNOWN)
+
+
+def implausible_reason(frame: Frame) -> Optional[str]:
+    """Why a checksum-valid frame cannot be what its id says, or ``None`` if it is plausible.
+
+    0x211: vehicle_state 0-2, control_mode 0-2, motion_mode 0-2 or 0xFF, only the documented error bits
+    (0x03FF), battery <= 30 V. 0x221: |linear|, |lateral| <= 3 m/s, |angular| <= 10 rad/s, |steering| <= 1.5 rad.
+    0x321: each axis <= 160 m/s^2. 0x323: |yaw|, |roll| <= 180 deg, |pitch| <= 90 deg. Other ids (0x311, 0x322
+    and those not parsed here) have no constraint beyond their checksum."""
+    mid, d = frame.msg_id, frame.data
+    if mid == ID_SYSTEM_STATE:
+        st = decode_system_state(d)
+        if st.vehicle_state > VEHICLE_EXCEPTION:
+            return f"0x211 vehicle_state {st.vehicle_state} is not 0, 1 or 2"
+        if st.control_mode > CONTROL_MODE_UART:
+            return f"0x211 control_mode {st.control_mode} is not 0, 1 or 2"
+        if st.motion_mode not in MOTION_MODES:
+            return f"0x211 motion_mode {st.motion_mode} is not 0, 1, 2 or 0xFF"
+        if st.error_code & ~KNOWN_ERROR_BITS:
+            return f"0x211 error_code 0x{st.error_code:04X} has undocumented bits"
+        if st.battery_v > MAX_BATTERY_V:
+            return f"0x211 battery {st.battery_v:.1f} V is above {MAX_BATTERY_V:g} V"
+        return None
+    if mid == ID_MOTION_STATE:
+        ms = decode_motion_state(d)
+        if abs(ms.linear_mps) > MAX_LINEAR_MPS or abs(ms.lateral_mps) > MAX_LINEAR_MPS:
+            return f"0x221 speed {ms.linear_mps:g} / {ms.lateral_mps:g} m/s is beyond {MAX_LINEAR_MPS:g} m/s"
+        if abs(ms.angular_radps) > MAX_ANGULAR_RADPS:
+            return f"0x221 angular {ms.angular_radps:g} rad/s is beyond {MAX_ANGULAR_RADPS:g} rad/s"
+        if abs(ms.steering_rad) > MAX_STEERING_RAD:
+            return f"0x221 steering {ms.steering_rad:g} rad is beyond {MAX_STEERING_RAD:g} rad"
+        return None
+    if mid == ID_IMU_ACCEL:
+        a = decode_imu_accel(d)
+        if max(abs(a.x_mps2), abs(a.y_mps2), abs(a.z_mps2)) > MAX_ACCEL_MPS2:
+            return f"0x321 acceleration ({a.x_mps2:g}, {a.y_mps2:g}, {a.z_mps2:g}) beyond {MAX_ACCEL_MPS2:g} m/s^2"
+        return None
+    if mid == ID_IMU_EULER:
+        e = decode_imu_euler(d)
+        if abs(e.yaw_deg) > 180.0 or abs(e.roll_deg) > 180.0 or abs(e.pitch_deg) > 90.0:
+            return f"0x323 angles yaw {e.yaw_deg:g} pitch {e.pitch_deg:g} roll {e.roll_deg:g} deg out of range"
+        return None
+    return None
+
+
 # ---------------------------------------------------------------------------------------- receiver
 
-_WAIT_HEADER, _WAIT_LENGTH, _WAIT_ID_HIGH, _WAIT_ID_LOW, _WAIT_DATA, _WAIT_COUNT, _WAIT_CHECK = range(7)
-
-
 class FrameParser:
-    """Byte-wise receive state machine, resynchronising exactly like the vendor C++ (``processRxData``):
+    """Receiver: frames are found exactly where the vendor C++ (``processRxData``) finds them on a valid stream
+    (wait for 0x55, require 0x0E, id, 8 data bytes, count, checksum), but a rejected frame is RE-SCANNED: after a
+    bad checksum, an implausible payload (:func:`implausible_reason`) or a 0x55 not followed by 0x0E, parsing
+    resumes at the byte after that 0x55, so a frame hidden behind a false header in line noise is not lost (the
+    vendor's state machine swallows it).
 
-    wait for 0x55 -> require 0x0E (any other byte, 0x55 included, restarts the wait) -> id high -> id low
-    -> 8 data bytes -> count -> checksum. A bad checksum drops the frame and restarts the wait; nothing is
-    re-scanned.
-
-    Counters: ``frames_ok``, ``checksum_errors``, ``garbage_bytes`` (bytes dropped outside a frame, including
-    a 0x55 whose next byte is not 0x0E). ``last_bad_frame`` holds the raw bytes of the latest bad frame.
+    Counters: ``frames_ok``; ``checksum_errors`` and ``implausible_frames`` (rejected candidate frames, events,
+    not bytes); ``garbage_bytes`` (every received byte that ended up in no accepted frame). On any stream,
+    ``bytes fed == 14 * frames_ok + garbage_bytes + pending_bytes``. ``last_bad_frame`` holds the raw bytes of
+    the latest rejected frame and ``last_bad_reason`` why.
     """
 
     def __init__(self) -> None:
         self.frames_ok = 0
         self.checksum_errors = 0
+        self.implausible_frames = 0
         self.garbage_bytes = 0
         self.last_bad_frame: Optional[bytes] = None
-        self._state = _WAIT_HEADER
+        self.last_bad_reason: Optional[str] = None
         self._buf = bytearray()
+
+    @property
+    def pending_bytes(self) -> int:
+        """Bytes held for a frame not yet complete (at most 13)."""
+        return len(self._buf)
 
     def feed(self, data: bytes) -> List[Frame]:
         """Consume bytes; return the frames completed by them, in order."""
+        buf = self._buf
+        buf += data
         out: List[Frame] = []
-        for b in bytes(data):
-            st = self._state
-            if st == _WAIT_HEADER:
-                if b == FRAME_HEADER:
-                    self._buf = bytearray((b,))
-                    self._state = _WAIT_LENGTH
-                else:
-                    self.garbage_bytes += 1
-            elif st == _WAIT_LENGTH:
-                if b == FRAME_LENGTH:
-                    self._buf.append(b)
-                    self._state = _WAIT_ID_HIGH
-                else:
-                    self.garbage_bytes += 2
-                    self._state = _WAIT_HEADER
-            elif st == _WAIT_ID_HIGH:
-                self._buf.append(b)
-                self._state = _WAIT_ID_LOW
-            elif st == _WAIT_ID_LOW:
-                self._buf.append(b)
-                self._state = _WAIT_DATA
-            elif st == _WAIT_DATA:
-                self._buf.append(b)
-                if len(self._buf) == 12:
-                    self._state = _WAIT_COUNT
-            elif st == _WAIT_COUNT:
-                self._buf.append(b)
-                self._state = _WAIT_CHECK
-            else:  # _WAIT_CHECK
-                self._buf.append(b)
-                self._state = _WAIT_HEADER
-                raw = bytes(self._buf)
-                data8 = raw[4:12]
-                if checksum(data8) == b:
-                    self.frames_ok += 1
-                    out.append(Frame((raw[2] << 8) | raw[3], data8, raw[12]))
-                else:
-                    self.checksum_errors += 1
-                    self.last_bad_frame = raw
+        i, n = 0, len(buf)
+        while i < n:
+            j = buf.find(FRAME_HEADER, i)
+            if j < 0:
+                self.garbage_bytes += n - i
+                i = n
+                break
+            self.garbage_bytes += j - i
+            i = j
+            if n - i < 2:
+                break
+            if buf[i + 1] != FRAME_LENGTH:
+                self.garbage_bytes += 1
+                i += 1
+                continue
+            if n - i < FRAME_SIZE:
+                break
+            raw = bytes(buf[i:i + FRAME_SIZE])
+            frame = Frame((raw[2] << 8) | raw[3], raw[4:12], raw[12])
+            if checksum(frame.data) != raw[13]:
+                self.checksum_errors += 1
+                why: Optional[str] = f"checksum {raw[13]:02X}, expected {checksum(frame.data):02X}"
+            else:
+                why = implausible_reason(frame)
+                if why is not None:
+                    self.implausible_frames += 1
+            if why is None:
+                self.frames_ok += 1
+                out.append(frame)
+                i += FRAME_SIZE
+            else:
+                self.last_bad_frame, self.last_bad_reason = raw, why
+                self.garbage_bytes += 1           # the false 0x55; re-scan from the byte after it
+                i += 1
+        del buf[:i]
         return out

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import collections
 import math
 import os
 import time
@@ -152,16 +153,51 @@ def test_stream_rate_below_10_hz_is_rejected():
         LimoBase("loop://", stream_hz=5.0)
 
 
-def test_active_command_is_streamed_at_least_10_hz_measured_at_the_emulator(base, emu):
+def test_defaults_are_the_vendor_link_460800_baud_and_a_50_hz_stream():
+    b = LimoBase("loop://")
+    assert b.baudrate == 460800 and b.stream_hz == 50.0 and b.command_timeout_s == 0.5
+    assert b.accepted_control_modes == (p.CONTROL_MODE_COMMAND, p.CONTROL_MODE_UART)
+
+
+def test_active_command_is_streamed_at_50_hz_measured_at_the_emulator(base, emu):
     base.arm()
     base.command_velocity(0.2, 0.1)
     time.sleep(0.1)
     t0 = emu.clock.now()
-    time.sleep(1.0)
+    for _ in range(5):                       # a control loop renewing the command at 5 Hz
+        time.sleep(0.2)
+        base.command_velocity(0.2, 0.1)
     t1 = emu.clock.now()
     n = len([t for t, _ in emu.received(p.ID_MOTION_COMMAND, since_s=t0) if t <= t1])
-    assert n / (t1 - t0) >= 10.0
+    assert n / (t1 - t0) >= 45.0
     assert emu.last_command == p.MotionCommand(0.2, 0.1, 0.0, 0.0)
+
+
+def test_a_command_not_renewed_expires_and_the_base_stops(base, emu, world):
+    # the issue's demonstration: one command and 3 s of silence left the emulated base at 0.2 m/s after 0.59 m
+    base.arm()
+    base.command_velocity(0.2, 0.0)
+    t_cmd = time.monotonic()
+    time.sleep(3.0)
+    assert emu.linear_mps == 0.0 and emu.last_command == p.MotionCommand(0.0, 0.0, 0.0, 0.0)
+    zero_at = [t for t, f in emu.received(p.ID_MOTION_COMMAND)
+               if p.decode_motion_command(f.data) == p.MotionCommand(0.0, 0.0, 0.0, 0.0)]
+    assert zero_at and 0.5 <= zero_at[-1] - t_cmd < 0.5 + 0.1
+    assert world.get()[0] < 0.15                 # about 0.5 s of travel at most, then a stop
+    st = base.status()
+    assert "command_expired" in st.faults and st.armed
+    assert base.link_stats().commands_expired == 1
+    base.command_velocity(0.1, 0.0)              # a new command clears the report
+    assert "command_expired" not in base.status().faults
+
+
+def test_command_expiry_is_configurable(emu):
+    with make_base(emu.port, command_timeout_s=0.2) as b:
+        b.arm()
+        b.command_velocity(0.2, 0.0)
+        assert wait_until(lambda: "command_expired" in b.status().faults, 0.6)
+    with pytest.raises(ValueError, match="command_timeout_s"):
+        LimoBase("loop://", command_timeout_s=0.0)
 
 
 def test_zero_command_is_not_streamed(base, emu):
@@ -307,9 +343,9 @@ def test_dropped_frames_while_running_make_status_stale_then_recover(base, fault
     base.arm()
     faults.drop_outgoing = True
     exc = raises_within(DeviceTimeoutError, base.status, 1.0)
-    assert "0x211" in str(exc) and base.url in str(exc)
-    with pytest.raises(DeviceTimeoutError):
-        base.command_velocity(0.1, 0.0)
+    assert ("0x211" in str(exc) or "0x221" in str(exc)) and base.url in str(exc)
+    exc = raises_within(DeviceTimeoutError, lambda: base.command_velocity(0.1, 0.0), 1.0)
+    assert "0x211" in str(exc)
     faults.drop_outgoing = False
     st = recovers_within(base.status, 1.0)
     assert st.armed
@@ -329,17 +365,16 @@ def test_missing_motion_state_makes_status_raise(base, faults):
     assert "0x221" in str(exc)
 
 
-def test_base_that_ignores_enable_command_mode_fails_arm(base, faults):
+def test_base_that_ignores_enable_command_mode_fails_arm(emu, faults):
     faults.ignore_enable = True
-    b = base
-    b.arm_timeout_s = 0.3
-    with pytest.raises(DeviceTimeoutError, match="control_mode=0"):
+    with make_base(emu.port, arm_timeout_s=0.3) as b:
+        with pytest.raises(DeviceTimeoutError, match="control_mode=1 or 2 .*received control_mode=0"):
+            b.arm()
+        with pytest.raises(DriverStateError):
+            b.command_velocity(0.1, 0.0)
+        faults.ignore_enable = False
         b.arm()
-    with pytest.raises(DriverStateError):
-        b.command_velocity(0.1, 0.0)
-    faults.ignore_enable = False
-    b.arm()
-    assert b.armed
+        assert b.armed
 
 
 def test_all_checksums_corrupt_fails_open_and_counts_them(emu, faults):
@@ -385,16 +420,19 @@ def test_garbage_bytes_are_skipped_and_the_driver_resyncs(base, faults, garbage,
     base.command_velocity(0.1, 0.0)
 
 
-def test_false_header_in_garbage_costs_one_frame_and_the_driver_resyncs(base, faults):
-    # "55 0E 01" swallows the next system-state frame (the C++ state machine does not re-scan); on every other
-    # tick, so system state still arrives at 25 Hz
-    faults.garbage, faults.garbage_every_n = b"\x55\x0e\x01", 2
-    errors0 = base.link_stats().checksum_errors
-    t_end = time.monotonic() + 0.4
+def test_a_burst_of_noise_before_every_frame_does_not_starve_the_status(base, faults):
+    # a false header before EVERY frame: the vendor's state machine would swallow each real frame; the
+    # driver's parser re-scans from the next 0x55 and keeps every frame
+    faults.garbage, faults.garbage_every_n = bytes.fromhex("55 0E 02 11 00 55 0E 55"), 1
+    time.sleep(0.1)
+    s0 = base.link_stats()
+    t_end = time.monotonic() + 0.5
     while time.monotonic() < t_end:
         base.status()
         time.sleep(0.02)
-    assert base.link_stats().checksum_errors >= errors0 + 5
+    s1 = base.link_stats()
+    assert s1.checksum_errors + s1.implausible_frames >= s0.checksum_errors + s0.implausible_frames + 50
+    assert s1.frames_ok - s0.frames_ok >= 0.8 * 0.5 * 470          # about 470 frames/s on this link
     base.arm()
     base.command_velocity(0.1, 0.0)
 
@@ -461,9 +499,11 @@ def test_motor_fault_is_a_device_reported_error_and_clears(base, emu, faults):
 def test_disconnect_is_a_connection_lost_error_and_close_still_works(base, faults):
     base.arm()
     base.command_velocity(0.1, 0.0)
+    assert base.armed
     faults.disconnect = True
     exc = raises_within(ConnectionLostError, base.status, 1.0)
     assert base.url in str(exc)
+    assert base.armed is False
     with pytest.raises(ConnectionLostError):
         base.command_velocity(0.1, 0.0)
     base.close()
@@ -485,7 +525,8 @@ def limo_url(request):
         yield e.port
 
 
-def test_open_status_close_on_device(limo_url):
+def test_open_arm_status_close_on_device(limo_url, capsys):
+    """On the real robot this settles which control_mode the base reports once enabled (printed; run with -s)."""
     b = LimoBase(limo_url, open_timeout_s=1.0, status_timeout_s=0.5)
     b.open()
     try:
@@ -495,6 +536,13 @@ def test_open_status_close_on_device(limo_url):
         assert not st.armed and isinstance(st.faults, tuple)
         stats = b.link_stats()
         assert stats.frames_ok > 0
+        _, raw = b.system_state()
+        b.arm()
+        with capsys.disabled():
+            print(f"\n[{limo_url}] motion_mode={raw.motion_mode} control_mode before arm={raw.control_mode}, "
+                  f"after arm={b.armed_control_mode}")
+        assert b.armed and b.armed_control_mode in b.accepted_control_modes
+        b.stop()
     finally:
         b.close()
     b.close()
@@ -509,3 +557,179 @@ def test_limo_base_passes_the_generic_base_conformance_check(emu, world):
     check_base(make_base(emu.port, clock=clock), clock)
     assert 0.0 < world.get()[0] < 0.05                       # it moved about a centimetre, then stopped
     assert emu.last_command == p.MotionCommand(0.0, 0.0, 0.0, 0.0)
+
+
+# ------------------------------------------------------------------------------------------------ start-up order
+
+def test_open_sends_the_enable_frame_first_so_a_base_silent_until_enabled_opens(emu, faults):
+    faults.silent_until_enabled = True
+    b = make_base(emu.port)
+    t0 = emu.clock.now()
+    b.open()
+    try:
+        first = emu.received(since_s=t0)[0][1]
+        assert first.msg_id == p.ID_CTRL_MODE_CONFIG and first.data == bytes((1, 0, 0, 0, 0, 0, 0, 0))
+        b.arm()
+        b.command_velocity(0.1, 0.0)
+    finally:
+        b.close()
+
+
+def test_control_mode_2_is_accepted_and_the_accepted_set_is_configurable(emu, faults):
+    faults.enabled_control_mode = p.CONTROL_MODE_UART
+    with make_base(emu.port) as b:
+        b.arm()
+        assert b.armed and b.armed_control_mode == 2
+    with make_base(emu.port, accepted_control_modes=(p.CONTROL_MODE_COMMAND,), arm_timeout_s=0.3) as b:
+        with pytest.raises(DeviceTimeoutError, match="control_mode=1 .*received control_mode=2"):
+            b.arm()
+    with pytest.raises(ValueError, match="accepted_control_modes"):
+        LimoBase("loop://", accepted_control_modes=(0,))
+
+
+@pytest.mark.parametrize("mode, name", [(p.MOTION_MODE_ACKERMANN, "Ackermann"), (p.MOTION_MODE_UNKNOWN, "unknown")])
+def test_arm_refuses_a_motion_mode_it_cannot_drive_and_says_how_to_switch(emu, faults, mode, name):
+    faults.motion_mode = mode
+    with make_base(emu.port) as b:
+        with pytest.raises(DeviceReportedError) as ei:
+            b.arm()
+        msg = str(ei.value)
+        assert f"motion mode {mode} ({name})" in msg and "four-wheel differential mode" in msg
+        assert not b.armed
+        assert wait_until(lambda: "motion_mode" in b.status().faults, 0.5)
+        with pytest.raises(DeviceReportedError, match="motion mode"):
+            b.command_velocity(0.1, 0.0)
+    assert emu.linear_mps == 0.0
+
+
+def test_mecanum_mode_arms_and_drives_with_differential_commands(emu, faults):
+    faults.motion_mode = p.MOTION_MODE_MECANUM
+    with make_base(emu.port) as b:
+        b.arm()
+        b.command_velocity(0.0, 0.5)
+        assert wait_until(lambda: emu.angular_radps > 0.2, 0.5)
+
+
+def test_switching_to_ackermann_while_armed_disarms(base, emu, faults):
+    base.arm()
+    base.command_velocity(0.1, 0.5)
+    faults.motion_mode = p.MOTION_MODE_ACKERMANN
+    assert wait_until(lambda: not base.armed, 0.5)
+    assert wait_until(lambda: emu.last_command == p.MotionCommand(0.0, 0.0, 0.0, 0.0), 0.5)
+
+
+# ------------------------------------------------------------------------------------------------ faults (issue 15)
+
+def test_vehicle_exception_refuses_motion_disarms_and_requires_rearm_after_clearing(base, emu, faults):
+    base.arm()
+    base.command_velocity(0.3, 0.0)
+    assert wait_until(lambda: emu.linear_mps > 0.1, 0.5)
+    t_fault = emu.clock.now()
+    faults.vehicle_exception = True
+    assert wait_until(lambda: "vehicle_exception" in base.status().faults, 0.5)
+    assert not base.status().armed and not base.status().estop
+    zeros = [f for _, f in emu.received(p.ID_MOTION_COMMAND, since_s=t_fault)
+             if p.decode_motion_command(f.data) == p.MotionCommand(0.0, 0.0, 0.0, 0.0)]
+    assert zeros, "no zero command was sent when the device reported the exception"
+    with pytest.raises(DeviceReportedError, match="vehicle exception"):
+        base.command_velocity(0.3, 0.0)
+    with pytest.raises(DeviceReportedError, match="vehicle exception"):
+        base.arm()
+    assert wait_until(lambda: emu.linear_mps == 0.0, 0.2)
+    faults.vehicle_exception = False
+    assert wait_until(lambda: "vehicle_exception" not in base.status().faults, 0.5)
+    with pytest.raises(DriverStateError, match="vehicle exception"):
+        base.command_velocity(0.3, 0.0)          # no resume by itself
+    base.arm()
+    base.command_velocity(0.3, 0.0)
+    assert wait_until(lambda: emu.linear_mps > 0.1, 0.5)
+
+
+def test_a_fault_in_one_system_state_frame_only_is_not_reported_and_does_not_disarm(base, emu, faults):
+    base.arm()
+    base.command_velocity(0.2, 0.0)
+    n0 = emu.frames_sent_by_id[p.ID_SYSTEM_STATE]
+    faults.glitch_error_bits = p.ERROR_MOTOR_1 | p.ERROR_DRIVE_STATUS
+    seen = []
+    t_end = time.monotonic() + 0.3
+    while time.monotonic() < t_end:
+        seen.append(base.status().faults)
+        base.command_velocity(0.2, 0.0)
+        time.sleep(0.005)
+    assert faults.glitch_error_bits == 0 and emu.frames_sent_by_id[p.ID_SYSTEM_STATE] > n0 + 2
+    assert base.armed and all(f == () for f in seen)
+    _, raw = base.system_state()
+    assert raw.error_code == 0
+
+
+def test_a_fault_in_two_consecutive_system_state_frames_disarms(base, emu, faults):
+    base.arm()
+    base.command_velocity(0.2, 0.0)
+    faults.error_bits = p.ERROR_MOTOR_1
+    assert wait_until(lambda: not base.armed, 0.5)
+    assert "motor_1" in base.status().faults
+
+
+def test_status_when_no_motion_state_ever_arrived_names_0x221(emu, faults):
+    faults.drop_ids = (p.ID_MOTION_STATE,)
+    with make_base(emu.port) as b:
+        with pytest.raises(DeviceTimeoutError, match="0x221") as ei:
+            b.status()
+        assert "inf s old" in str(ei.value)
+
+
+def test_imu_with_only_some_of_the_three_frames_raises_a_timeout(emu, faults):
+    faults.drop_ids = (p.ID_IMU_GYRO,)
+    with make_base(emu.port) as b:
+        time.sleep(0.1)
+        with pytest.raises(DeviceTimeoutError, match="0x321, 0x322, 0x323"):
+            b.imu()
+        faults.drop_ids = ()
+        assert wait_until(lambda: _imu_ok(b), 0.5)
+
+
+def _imu_ok(b) -> bool:
+    try:
+        b.imu()
+        return True
+    except DeviceTimeoutError:
+        return False
+
+
+def test_link_stats_add_up_on_a_clean_link(base, emu):
+    time.sleep(0.3)
+    st = base.link_stats()
+    assert st.checksum_errors == 0 and st.implausible_frames == 0 and st.garbage_bytes == 0
+    assert st.bytes_received == 14 * st.frames_ok + st.pending_bytes
+    assert st.frames_ok >= 0.8 * 0.3 * 470
+    assert st.frames_sent >= 1                                     # the enable frame of open()
+    base.arm()
+    base.command_velocity(0.1, 0.0)
+    sent = base.link_stats().frames_sent
+    assert sent >= st.frames_sent + 3                              # enable, zero on arm, the command
+
+
+def test_emulator_sends_each_id_at_its_period_interleaved(emu):
+    from sim.limo_emulator import FRAME_PERIODS_S
+    with _raw_port(emu) as ser:
+        time.sleep(0.1)
+        ser.reset_input_buffer()
+        data = bytearray()
+        t_end = time.monotonic() + 1.0
+        while time.monotonic() < t_end:
+            data += ser.read(4096)
+    frames = p.FrameParser().feed(bytes(data))
+    counts = collections.Counter(f.msg_id for f in frames)
+    for msg_id, period in FRAME_PERIODS_S.items():
+        assert counts[msg_id] == pytest.approx(1.0 / period, rel=0.25), hex(msg_id)
+    ids = [f.msg_id for f in frames]
+    assert len(set(ids[:12])) >= 10          # interleaved, not six of one kind in a row
+
+
+# ------------------------------------------------------------------------------------------------ exclusive access
+
+def test_a_second_open_of_the_same_port_is_refused_while_in_use(base, emu):
+    other = make_base(emu.port)
+    with pytest.raises(ConnectionLostError, match="another process holds it"):
+        other.open()
+    base.status()                            # the running driver is unaffected

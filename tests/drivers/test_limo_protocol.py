@@ -27,10 +27,19 @@ def test_motion_command_matches_golden_frame(linear, angular, golden):
 
 
 def test_motion_encoder_rounds_where_the_vendor_truncates():
-    # 0.58 * 1000 = 579.999... -> 580 (C++ int16_t cast would give 579)
-    frame = p.encode_motion(0.58, -0.58)
-    assert frame[4:8] == h("02 44 FD BC")
-    assert p.decode_motion_command(frame[4:12]).linear_mps == pytest.approx(0.58)
+    # 2.01 * 1000 = 2009.9999999999998 in binary64 -> 2010 (a C++ int16_t cast, like int(), gives 2009)
+    assert 2.01 * 1000 < 2010 and int(2.01 * 1000) == 2009
+    frame = p.encode_motion(0.58, 2.01)
+    assert frame[4:8] == h("02 44 07 DA")
+    assert p.decode_motion_command(frame[4:12]).angular_radps == pytest.approx(2.01)
+
+
+@pytest.mark.parametrize("index, bad", [(0, 0x54), (0, 0xD5), (1, 0x0F), (1, 0x0E ^ 0x80)])
+def test_decode_frame_refuses_one_bad_header_byte(index, bad):
+    raw = bytearray(p.encode_motion(0.2, 0.5))
+    raw[index] = bad
+    with pytest.raises(ValueError, match="header"):
+        p.decode_frame(bytes(raw))
 
 
 def test_motion_encoder_clamps_to_int16():
@@ -175,30 +184,106 @@ def test_parser_drops_bad_checksum_frame_and_resyncs_on_the_next():
     frames = parser.feed(bytes(bad) + p.encode_motion(-0.3, -1.0))
     assert [p.decode_motion_command(f.data).linear_mps for f in frames] == [-0.3]
     assert parser.checksum_errors == 1 and parser.last_bad_frame == bytes(bad)
+    assert "checksum" in parser.last_bad_reason
 
 
-def test_parser_header_without_length_restarts_the_wait_like_the_cpp_driver():
-    # 55 55 0E ...: the second 0x55 arrives in the length state and restarts the wait without being taken as
-    # a header (the C++ state machine does not re-scan), so this frame is lost.
+def test_parser_rescans_from_the_next_header_after_a_double_header():
+    # 55 55 0E ...: the vendor's state machine restarts on the second 0x55 in the length state and loses the
+    # frame; this parser re-scans and finds it
     parser = p.FrameParser()
-    assert parser.feed(b"\x55" + p.encode_motion(0.2, 0.5)) == []
-    assert parser.garbage_bytes == 2 + 13           # 55 55, then 0E .. BD while waiting for a header
-    # and the next clean frame parses
-    assert len(parser.feed(p.encode_motion(0.2, 0.5))) == 1
+    assert [f.msg_id for f in parser.feed(b"\x55" + p.encode_motion(0.2, 0.5))] == [0x111]
+    assert parser.garbage_bytes == 1 and parser.frames_ok == 1
 
 
 def test_parser_frame_split_across_feeds():
     frame = p.encode_system_state(p.SystemState(0, 1, 12.0, 0, 0))
     parser = p.FrameParser()
     assert parser.feed(frame[:5]) == []
+    assert parser.pending_bytes == 5
     assert parser.feed(frame[5:]) == [p.decode_frame(frame)]
+    assert parser.pending_bytes == 0
 
 
-def test_parser_false_header_inside_garbage_costs_one_frame_then_recovers():
-    # garbage "55 0E" swallows the next 12 bytes as a frame; its checksum fails; later frames parse
+def test_parser_false_header_inside_garbage_costs_no_frame():
+    # garbage "55 0E 01" makes a candidate frame of 55 0E 01 + 11 bytes of the first good frame; its checksum
+    # fails, the parser re-scans from the byte after the false 0x55 and finds all three good frames
     parser = p.FrameParser()
     good = p.encode_motion(0.2, 0.5)
     frames = parser.feed(h("55 0E 01") + good + good + good)
-    assert parser.checksum_errors == 1               # 55 0E 01 + 11 bytes of the first good frame
-    assert parser.garbage_bytes == 3                 # the 3 left-over bytes of the first good frame
-    assert len(frames) == 2
+    assert parser.checksum_errors == 1
+    assert parser.garbage_bytes == 3
+    assert len(frames) == 3
+
+
+def test_a_burst_of_noise_with_false_headers_before_every_frame_does_not_starve_the_status():
+    state = p.encode_system_state(p.SystemState(0, 1, 12.3, 0, 0))
+    noise = h("55 0E 02 11 00 55 0E 55 AA 55")
+    parser = p.FrameParser()
+    frames = parser.feed((noise + state) * 20)
+    assert [f.msg_id for f in frames] == [p.ID_SYSTEM_STATE] * 20
+    assert parser.checksum_errors + parser.implausible_frames >= 20
+
+
+def test_byte_accounting_invariant_holds_on_a_noisy_stream():
+    import random
+    rnd = random.Random(7)
+    parser = p.FrameParser()
+    fed = 0
+    for _ in range(300):
+        chunk = bytes(rnd.randrange(256) for _ in range(rnd.randrange(0, 8))) + p.encode_motion(0.1, 0.2)
+        cut = rnd.randrange(len(chunk) + 1)
+        for part in (chunk[:cut], chunk[cut:]):
+            parser.feed(part)
+            fed += len(part)
+            assert fed == 14 * parser.frames_ok + parser.garbage_bytes + parser.pending_bytes
+    assert parser.frames_ok >= 290
+
+
+# ------------------------------------------------------------------------------------------------ plausibility
+
+def _frame(raw: bytes) -> p.Frame:
+    return p.decode_frame(raw)
+
+
+def test_a_wheel_odometry_frame_with_a_flipped_id_bit_is_not_taken_for_a_system_state():
+    # 0x311 -> 0x211 is one bit of the id byte, which the checksum does not cover
+    raw = bytearray(p.encode_odometry(p.Odometry(-1, -1)))     # FF FF FF FF ...: "every fault bit set"
+    raw[2] ^= 0x01
+    frame = _frame(bytes(raw))
+    assert frame.msg_id == p.ID_SYSTEM_STATE
+    assert p.implausible_reason(frame) is not None
+    parser = p.FrameParser()
+    assert parser.feed(bytes(raw)) == [] and parser.implausible_frames == 1
+    assert "0x211" in parser.last_bad_reason
+
+
+@pytest.mark.parametrize("state, ok", [
+    (p.SystemState(0, 1, 12.3, 0, 0), True),
+    (p.SystemState(2, 2, 12.3, p.KNOWN_ERROR_BITS, 0xFF), True),
+    (p.SystemState(3, 1, 12.3, 0, 0), False),
+    (p.SystemState(0, 3, 12.3, 0, 0), False),
+    (p.SystemState(0, 1, 12.3, 0, 3), False),
+    (p.SystemState(0, 1, 12.3, 0x0400, 0), False),
+    (p.SystemState(0, 1, 30.1, 0, 0), False),
+    (p.SystemState(0, 1, 30.0, 0, 0), True),
+])
+def test_system_state_plausibility(state, ok):
+    assert (p.implausible_reason(_frame(p.encode_system_state(state))) is None) == ok
+
+
+@pytest.mark.parametrize("raw, ok", [
+    (p.encode_motion_state(p.MotionState(1.0, -2.0, 0.0, 0.4)), True),
+    (p.encode_motion_state(p.MotionState(3.001, 0.0, 0.0, 0.0)), False),
+    (p.encode_motion_state(p.MotionState(0.0, 10.01, 0.0, 0.0)), False),
+    (p.encode_motion_state(p.MotionState(0.0, 0.0, -3.01, 0.0)), False),
+    (p.encode_motion_state(p.MotionState(0.0, 0.0, 0.0, 1.51)), False),
+    (p.encode_imu_accel(p.ImuAccel(0.0, 0.0, 9.81)), True),
+    (p.encode_imu_accel(p.ImuAccel(0.0, -160.01, 9.81)), False),
+    (p.encode_imu_euler(p.ImuEuler(-180.0, 90.0, 180.0)), True),
+    (p.encode_imu_euler(p.ImuEuler(0.0, 90.01, 0.0)), False),
+    (p.encode_imu_euler(p.ImuEuler(180.01, 0.0, 0.0)), False),
+    (p.encode_odometry(p.Odometry(2 ** 31 - 1, -2 ** 31)), True),
+    (p.encode_frame(0x251, bytes(range(8))), True),
+])
+def test_motion_and_imu_plausibility(raw, ok):
+    assert (p.implausible_reason(_frame(raw)) is None) == ok
