@@ -33,7 +33,7 @@ import math
 import threading
 import time
 from dataclasses import dataclass
-from typing import Deque, Optional, Tuple
+from typing import Deque, Optional, Set, Tuple
 
 import serial
 
@@ -180,7 +180,7 @@ class LimoBase:
         self._frames_sent = 0
         self._head = bytearray()
         self._tail: Deque[int] = collections.deque(maxlen=_TAIL_BYTES)
-        self._ids_seen: Deque[int] = collections.deque(maxlen=8)
+        self._ids_seen: Set[int] = set()
         self._link_error: Optional[str] = None
         self._armed = False
         self._disarm_reason: Optional[str] = None
@@ -514,7 +514,7 @@ class LimoBase:
                 self._head.extend(data[:_HEAD_BYTES - len(self._head)])
             self._tail.extend(data)
             for frame in self._parser.feed(data):
-                self._ids_seen.append(frame.msg_id)
+                self._ids_seen.add(frame.msg_id)
                 msg = p.decode_message(frame)
                 if isinstance(msg, p.SystemState):
                     prev = self._sys[1] if self._sys is not None else None

@@ -275,7 +275,8 @@ def test_rotation_shows_in_gyro_and_wheel_difference(base, emu, world):
     base.arm()
     base.command_velocity(0.0, 1.0)
     assert wait_until(lambda: abs(base.status().angular_radps - 1.0) < 1e-6, 1.0)
-    assert base.imu().gyro_z_radps == pytest.approx(1.0, abs=0.01)
+    # the gyro frame may trail the motion state by one physics tick (the ids are interleaved)
+    assert wait_until(lambda: abs(base.imu().gyro_z_radps - 1.0) < 0.01, 0.2)
     odom = base.odometry()
     assert odom.right_m > 0 > odom.left_m
 
