@@ -159,7 +159,11 @@ def check_gas_sensor(sensor: GasSensor, clock: Clock, read_timeout_s: float = 5.
             s = sensor.read(read_timeout_s)
             w = f"{what} read() #{i + 1}"
             _check_type(w, s, GasSample)
-            _check_finite(w, s, "stamp_s", "co2_ppm", "temperature_c", "humidity_rh")
+            _check_finite(w, s, "stamp_s", "co2_ppm")
+            for n in ("temperature_c", "humidity_rh"):       # NaN: the sensor's value was invalid, CO2 is kept
+                v = getattr(s, n)
+                if isinstance(v, bool) or not isinstance(v, float) or math.isinf(v):
+                    raise _fail(w, f"{n} must be a float, finite or NaN (invalid), got {v!r}")
             _check_stamp(w, s.stamp_s, t0, clock)
             if not s.stamp_s > t_call:
                 raise _fail(w, f"stamp_s {s.stamp_s!r} is not after the call started at {t_call!r}: "
@@ -168,9 +172,9 @@ def check_gas_sensor(sensor: GasSensor, clock: Clock, read_timeout_s: float = 5.
                 raise _fail(w, f"stamps must increase across reads: {prev.stamp_s!r} then {s.stamp_s!r}")
             if not 0.0 <= s.co2_ppm <= 40000.0:
                 raise _fail(w, f"co2_ppm {s.co2_ppm} is outside the sensor range [0, 40000]")
-            if not -40.0 <= s.temperature_c <= 125.0:
+            if not (math.isnan(s.temperature_c) or -40.0 <= s.temperature_c <= 125.0):
                 raise _fail(w, f"temperature_c {s.temperature_c} is outside [-40, 125]")
-            if not 0.0 <= s.humidity_rh <= 100.0:
+            if not (math.isnan(s.humidity_rh) or 0.0 <= s.humidity_rh <= 100.0):
                 raise _fail(w, f"humidity_rh {s.humidity_rh} is outside [0, 100]")
             prev = s
         _check_close(what, sensor, lambda: sensor.read(read_timeout_s), "read()")

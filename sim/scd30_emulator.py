@@ -19,7 +19,10 @@ that the clock has passed, so a :class:`sim.clock.SimClock` shared with the driv
 
 Protocol: FC 03 (and 04) reads of the register table, FC 06 writes answered by a byte-identical echo, an
 unknown or read-only register -> exception 02, a value out of range -> exception 03, another function code ->
-exception 01, a request with a bad CRC or for another slave address -> no reply (as a real slave).
+exception 01, a request with a bad CRC or for another slave address -> no reply (as a real slave). Framing is
+RTU's: a frame ends at a silence on the line (one ``tick_s`` here), so a request of any length (an 11-byte
+FC 16 write, a 4-byte FC 07) is judged whole; an 8-byte FC 03/04/06 request is served as soon as it is complete
+and valid.
 
 Fault knobs (:class:`SCD30Faults`) are plain attributes the thread reads on every request: set them between
 driver calls while it runs.
@@ -59,6 +62,8 @@ class SCD30Faults:
     out_of_range_readings: int = 0   # ... CO2 = out_of_range_ppm
     out_of_range_ppm: float = 45000.0
     disconnected: bool = False       # sensor unplugged behind the adapter: requests vanish, nothing answers
+    zero_after_start: bool = False   # the first sample after each start / soft reset reads exactly 0.0 ppm
+    bad_climate_readings: int = 0    # ... temperature = 200 C and RH = NaN, with a valid CO2
 
 
 def plume_co2_source(world: PlumeWorld, sigma_env: float, beta: float, rng: np.random.Generator,
@@ -137,6 +142,7 @@ class SCD30Emulator:
         self.bad_crc_requests = 0
         self.writes: List[Tuple[int, int]] = []   # (register, value) of every accepted FC 06 write
         self._data_ready = False
+        self._zero_next = False
         self._sample = p.encode_measurement(0.0, 0.0, 0.0)
         self._next_t = math.inf
         self._last_t = 0.0
@@ -201,6 +207,7 @@ class SCD30Emulator:
             return self._data_ready
 
     def _start_measuring(self, now: float) -> None:
+        self._zero_next = True
         self.running = True
         self._last_t = now
         self._next_t = now + self.period_s
@@ -226,6 +233,9 @@ class SCD30Emulator:
         if self.repeatability_ppm > 0:
             co2 += self.repeatability_ppm * float(self.rng.standard_normal())
         t_c = self.temperature_c - self.temperature_offset_cc / 100.0
+        if self._zero_next and self.faults.zero_after_start:
+            co2 = 0.0
+        self._zero_next = False
         self._sample = p.encode_measurement(max(co2, 0.0), t_c, self.humidity_rh)
         self._data_ready = True
         self.samples_taken += 1
@@ -235,12 +245,17 @@ class SCD30Emulator:
     # ------------------------------------------------------------------------------------------- protocol
 
     def handle_frame(self, frame: bytes, now: Optional[float] = None) -> Optional[bytes]:
-        """The reply to one received 8-byte frame (None: stay silent), before fault injection on the wire."""
+        """The reply to one received frame (None: stay silent), before fault injection on the wire."""
         with self._lock:
             now = self.clock.now() if now is None else now
             self.requests_seen += 1
             req = p.decode_request(frame)
             if req is None:
+                frame = bytes(frame)
+                if len(frame) >= 4 and p.frame_crc_ok(frame) and frame[0] == self.slave \
+                        and frame[1] not in (p.FC_READ_HOLDING, p.FC_READ_INPUT, p.FC_WRITE_SINGLE) \
+                        and now >= self._boot_until:
+                    return p.encode_exception_response(frame[1], p.EXC_ILLEGAL_FUNCTION, self.slave)
                 self.bad_crc_requests += 1
                 return None
             if req.slave != self.slave or now < self._boot_until:
@@ -301,9 +316,13 @@ class SCD30Emulator:
         elif f.out_of_range_readings > 0:
             f.out_of_range_readings -= 1
             co2 = f.out_of_range_ppm
+        real_co2, t_c, rh = p.decode_measurement(self._sample)
+        if f.bad_climate_readings > 0:
+            f.bad_climate_readings -= 1
+            t_c, rh = 200.0, math.nan
+            co2 = real_co2 if co2 is None else co2
         if co2 is None:
             return self._sample
-        _, t_c, rh = p.decode_measurement(self._sample)
         return p.encode_measurement(co2, t_c, rh)
 
     def _write(self, register: int, value: int, now: float) -> None:
@@ -325,6 +344,7 @@ class SCD30Emulator:
             _require(value == 1)
             self._boot_until = now + self.boot_time_s
             self._data_ready = False
+            self._zero_next = True
             self._sample = p.encode_measurement(0.0, 0.0, 0.0)
             if self.running:  # continuous mode is in NVM: it resumes after the boot
                 self._last_t = self._boot_until
@@ -359,16 +379,17 @@ class SCD30Emulator:
             data = link.read(256, timeout_s=self.tick_s)
             self.advance()
             if not data:
-                buf.clear()  # a partial frame followed by silence is discarded, as RTU framing does
+                if buf:                       # silence ends the frame (RTU): judge it whole
+                    self._serve(link, bytes(buf))
+                    buf.clear()
                 continue
             buf += data
             while len(buf) >= p.REQUEST_LENGTH:
+                req = p.decode_request(bytes(buf[:p.REQUEST_LENGTH]))
+                if req is None or req.function_code not in (p.FC_READ_HOLDING, p.FC_READ_INPUT,
+                                                            p.FC_WRITE_SINGLE):
+                    break                     # not a complete FC 03/04/06 request: wait for the silence
                 frame = bytes(buf[:p.REQUEST_LENGTH])
-                if p.decode_request(frame) is None:
-                    # misaligned or corrupted: count it, then resynchronise on the next silence
-                    self.handle_frame(frame)
-                    buf.clear()
-                    break
                 del buf[:p.REQUEST_LENGTH]
                 self._serve(link, frame)
 

@@ -16,6 +16,15 @@ answer); after a bad reply the line is drained until it goes quiet. Only timeout
 extra attempts; every SCD30 request is idempotent); a CRC, frame or exception error is raised at once and the
 next call starts clean.
 
+First sample. The SCD30's first reading after a (re)start can be exactly 0 ppm (widely reported for its firmware),
+so the first sample that becomes ready after ``start_continuous()`` or ``soft_reset()`` (``open()`` calls the
+former) is read and dropped (``samples_discarded`` counts them), and an exact 0.0 ppm is an
+:class:`InvalidReadingError` whenever it comes. A NaN or out-of-range temperature or humidity leaves that field
+NaN and keeps the CO2 value.
+
+The port is opened with ``exclusive=True`` (an advisory ``flock`` on POSIX): a second process (``mission
+--check`` beside a running mission) gets a clear :class:`ConnectionLostError` instead of sharing the line.
+
 ``close()`` only closes the port: it does not stop continuous measurement. The SCD30 keeps the continuous-mode
 flag and interval in non-volatile memory and resumes measuring at the next boot anyway, so stopping would not
 leave it in a known state; the next ``open()`` (re)starts it with this driver's settings.
@@ -90,6 +99,8 @@ class SCD30Sensor:
         self._slice_s = min(0.02, self.response_timeout_s)
         self._ser: Optional[serial.SerialBase] = None
         self._lock = threading.RLock()
+        self._discard_next = False
+        self.samples_discarded = 0
 
     # ------------------------------------------------------------------------------------------- lifecycle
 
@@ -101,9 +112,11 @@ class SCD30Sensor:
             ser = serial.serial_for_url(self.url, baudrate=p.BAUDRATE, bytesize=serial.EIGHTBITS,
                                         parity=serial.PARITY_NONE, stopbits=serial.STOPBITS_ONE,
                                         timeout=self._slice_s,
-                                        write_timeout=max(1.0, self.response_timeout_s))
+                                        write_timeout=max(1.0, self.response_timeout_s), exclusive=True)
         except (serial.SerialException, OSError, ValueError) as exc:
-            raise ConnectionLostError(f"cannot open port: {exc}", port=self.url) from exc
+            hint = (" (another process holds it: is a mission already running?)"
+                    if "lock" in str(exc).lower() else "")
+            raise ConnectionLostError(f"cannot open port: {exc}{hint}", port=self.url) from exc
         self._ser = ser
         try:
             self._wait_for_firmware()
@@ -141,8 +154,9 @@ class SCD30Sensor:
         """The first sample measured after this call began, waiting up to ``timeout_s`` on the clock.
 
         A sample already pending when the call starts was measured before it and is read and discarded (this
-        clears data-ready). Raises :class:`DeviceTimeoutError` if no new sample comes in time,
-        :class:`InvalidReadingError` for a NaN/out-of-range value, or the link error of a failed request.
+        clears data-ready), and so is the first sample after a (re)start (module docstring). Raises
+        :class:`DeviceTimeoutError` if no new sample comes in time, :class:`InvalidReadingError` for a NaN,
+        out-of-range or exactly-zero CO2 value, or the link error of a failed request.
         """
         if not (isinstance(timeout_s, (int, float)) and math.isfinite(timeout_s) and timeout_s >= 0):
             raise ValueError(f"timeout_s must be a finite number >= 0, got {timeout_s!r}")
@@ -150,9 +164,17 @@ class SCD30Sensor:
         deadline = self._clock.now() + timeout_s
         if self.data_ready():
             self._read_bytes(p.REG_READ_MEASUREMENT, p.MEASUREMENT_REGISTERS)  # stale: discard
+            if self._discard_next:                       # it was also the first sample after a start
+                self._discard_next = False
+                self.samples_discarded += 1
         while True:
             if self.data_ready():
-                return self.read_measurement()
+                if not self._discard_next:
+                    return self.read_measurement()
+                self._read_bytes(p.REG_READ_MEASUREMENT, p.MEASUREMENT_REGISTERS)  # first after a start
+                self._discard_next = False
+                self.samples_discarded += 1
+                continue
             remaining = deadline - self._clock.now()
             if remaining <= _CLOCK_EPS_S:   # a clock may not advance by less (SimClock: 1e-12 s)
                 raise DeviceTimeoutError(f"no new measurement within {timeout_s:g} s (data-ready stayed 0)",
@@ -177,6 +199,7 @@ class SCD30Sensor:
         """Start (or re-parameterise) continuous measurement; ``pressure_mbar`` 700-1400, or 0 for none."""
         _check_pressure(pressure_mbar)
         self._write_register(p.REG_START_CONTINUOUS, pressure_mbar)
+        self._discard_next = True
 
     def stop_continuous(self) -> None:
         self._write_register(p.REG_STOP_CONTINUOUS, 1)
@@ -190,14 +213,14 @@ class SCD30Sensor:
         Raises :class:`InvalidReadingError` with the value and the raw bytes for an invalid reading."""
         raw = self._read_bytes(p.REG_READ_MEASUREMENT, p.MEASUREMENT_REGISTERS)
         co2, t, rh = p.decode_measurement(raw)
-        p.check_measurement(co2, t, rh, raw, port=self.url)
-        return GasSample(stamp_s=self._clock.now(), co2_ppm=float(co2), temperature_c=float(t),
-                         humidity_rh=float(rh))
+        t, rh = p.check_measurement(co2, t, rh, raw, port=self.url)
+        return GasSample(stamp_s=self._clock.now(), co2_ppm=float(co2), temperature_c=t, humidity_rh=rh)
 
     def soft_reset(self) -> None:
         """Reboot the sensor, wait ``boot_s`` on the clock, then up to ``open_timeout_s`` for it to answer.
         Its NVM settings (interval, continuous mode, ASC, offsets) survive."""
         self._write_register(p.REG_SOFT_RESET, 1)
+        self._discard_next = True
         self._clock.sleep(self.boot_s)
         self._wait_for_firmware()
 

@@ -249,17 +249,28 @@ def decode_measurement(data: bytes) -> Tuple[float, float, float]:
 
 
 def check_measurement(co2_ppm: float, temperature_c: float, humidity_rh: float, raw: bytes,
-                      port: Optional[str] = None) -> None:
-    """Raise :class:`InvalidReadingError` (naming the value and the raw bytes) for a NaN, infinite or
-    out-of-range value: CO2 0..40000 ppm, T -40..70 C, RH 0..100 %."""
-    for name, value, (lo, hi), unit in (("CO2", co2_ppm, CO2_RANGE_PPM, "ppm"),
-                                        ("temperature", temperature_c, TEMPERATURE_RANGE_C, "C"),
-                                        ("humidity", humidity_rh, HUMIDITY_RANGE_RH, "%RH")):
-        if not math.isfinite(value):
-            raise InvalidReadingError(f"{name} reading is {value!r} (not finite)", port=port, data=bytes(raw))
-        if not lo <= value <= hi:
-            raise InvalidReadingError(f"{name} reading {value!r} {unit} is outside [{lo:g}, {hi:g}] {unit}",
-                                      port=port, data=bytes(raw))
+                      port: Optional[str] = None) -> Tuple[float, float]:
+    """Judge one measurement; return ``(temperature_c, humidity_rh)`` with an invalid value replaced by NaN.
+
+    CO2 decides whether the sample is usable: :class:`InvalidReadingError` (naming the value and the raw bytes)
+    for a NaN, infinite or out-of-range CO2 (0..40000 ppm) and for EXACTLY 0.0 ppm, which this sensor's firmware
+    reports as the first reading after a (re)start rather than as a measurement (real air never reads 0). A NaN
+    or out-of-range temperature (-40..70 C) or humidity (0..100 %RH) does not discard a valid CO2 value: that
+    field comes back as NaN (docs/drivers.md)."""
+    name, unit = "CO2", "ppm"
+    lo, hi = CO2_RANGE_PPM
+    if not math.isfinite(co2_ppm):
+        raise InvalidReadingError(f"{name} reading is {co2_ppm!r} (not finite)", port=port, data=bytes(raw))
+    if not lo <= co2_ppm <= hi:
+        raise InvalidReadingError(f"{name} reading {co2_ppm!r} {unit} is outside [{lo:g}, {hi:g}] {unit}",
+                                  port=port, data=bytes(raw))
+    if co2_ppm == 0.0:
+        raise InvalidReadingError("CO2 reading is exactly 0.0 ppm: the SCD30's first reading after a (re)start, "
+                                  "not a measurement", port=port, data=bytes(raw))
+    out = []
+    for value, (vlo, vhi) in ((temperature_c, TEMPERATURE_RANGE_C), (humidity_rh, HUMIDITY_RANGE_RH)):
+        out.append(float(value) if math.isfinite(value) and vlo <= value <= vhi else math.nan)
+    return out[0], out[1]
 
 
 # ------------------------------------------------------------------------------------------------- slave side

@@ -219,7 +219,7 @@ def test_after_a_step_the_reading_follows_one_minus_exp_of_minus_t_over_tau(cloc
                                                                               interval_s):
     tau = 20.0
     r = make_rig(clock, emulators, sensors, ppm=400.0, emu_kw=dict(tau63_s=tau), interval_s=interval_s)
-    before = r.sensor.read(10.0)
+    before = r.sensor.read(3.0 * interval_s)          # two intervals: the first sample after a start is dropped
     assert before.co2_ppm == pytest.approx(400.0, abs=1e-3)
     r.source.ppm = 1400.0   # the step, between two samples
     prev_stamp = before.stamp_s
@@ -244,7 +244,7 @@ def test_read_discards_a_sample_measured_before_the_call(rig):
 def test_consecutive_reads_are_fresh_samples_never_a_cached_value(rig):
     stamps = [rig.sensor.read(5.0).stamp_s for _ in range(3)]
     assert all(b - a == pytest.approx(2.0, abs=0.11) for a, b in zip(stamps, stamps[1:]))
-    assert rig.emu.samples_taken == 3
+    assert rig.emu.samples_taken == 4 and rig.sensor.samples_discarded == 1   # the first after the start
 
 
 def test_read_times_out_on_the_clock_when_measurement_is_stopped(rig):
@@ -391,6 +391,7 @@ def test_a_reply_later_than_the_timeout_is_a_timeout_and_is_flushed_before_the_n
     ("out_of_range_readings", "45000.0", "47 2F C8 00"),
 ])
 def test_invalid_reading_raises_with_the_value_and_raw_bytes_and_the_next_read_is_valid(rig, knob, needle, raw):
+    rig.sensor.read(5.0)                 # past the sample dropped after the start
     setattr(rig.emu.faults, knob, 1)
     with pytest.raises(InvalidReadingError) as ei:
         rig.sensor.read(5.0)
@@ -590,3 +591,51 @@ def test_gas_sensor_conformance_on_any_scd30(any_scd30):
     conformance = pytest.importorskip("drivers.conformance")
     sensor, clk, timeout_s = any_scd30
     conformance.check_gas_sensor(sensor, clk, read_timeout_s=timeout_s)
+
+
+# ------------------------------------------------------------------------------------------------ first reading
+
+def test_the_first_sample_after_a_start_is_dropped_so_a_zero_ppm_start_reading_never_arrives(clock, emulators,
+                                                                                              sensors):
+    r = make_rig(clock, emulators, sensors, ppm=420.0, emu_kw=dict(faults=SCD30Faults(zero_after_start=True)))
+    samples = [r.sensor.read(5.0) for _ in range(3)]
+    assert [s.co2_ppm for s in samples] == [pytest.approx(420.0)] * 3
+    assert r.sensor.samples_discarded == 1
+    r.sensor.soft_reset()                # a restart: the 0 ppm reading again, dropped again
+    assert r.sensor.read(10.0).co2_ppm == pytest.approx(420.0)
+    assert r.sensor.samples_discarded == 2
+
+
+def test_an_exact_zero_ppm_reading_is_invalid_whenever_it_comes(rig):
+    rig.sensor.read(5.0)
+    rig.source.ppm = 0.0
+    with pytest.raises(InvalidReadingError, match="exactly 0.0 ppm"):
+        for _ in range(3):
+            rig.sensor.read(5.0)
+
+
+def test_an_out_of_range_temperature_keeps_the_co2_value(rig):
+    rig.sensor.read(5.0)
+    rig.emu.faults.bad_climate_readings = 1
+    s = rig.sensor.read(5.0)
+    assert s.co2_ppm == pytest.approx(800.0)
+    assert math.isnan(s.temperature_c) and math.isnan(s.humidity_rh)
+    s = rig.sensor.read(5.0)
+    assert s.temperature_c == pytest.approx(25.0) and s.humidity_rh == pytest.approx(45.0)
+
+
+def test_a_second_open_of_the_same_port_is_refused_while_in_use(rig, sensors):
+    other = sensors(rig.emu.port, clock=rig.clock, open_timeout_s=0.2)
+    with pytest.raises(ConnectionLostError, match="another process holds it"):
+        other.open()
+    assert rig.sensor.firmware_version() == (3, 66)
+
+
+def test_emulator_answers_an_11_byte_function_16_write_with_exception_01(emu):
+    req = p.append_crc(bytes.fromhex("61 10 00 25 00 01 02 00 05"))
+    assert len(req) == 11
+    reply = raw_exchange(emu.port, req, 5)
+    assert reply == p.encode_exception_response(0x10, 0x01)
+    with pytest.raises(p.ModbusExceptionError, match="illegal function"):
+        p.decode_read_response(reply, 1, function_code=0x10)
+    assert emu.interval_s == 2

@@ -134,13 +134,10 @@ def test_decode_measurement_rejects_a_wrong_length():
     (math.inf, 25.0, 50.0, "inf"),
     (-1.0, 25.0, 50.0, "-1.0"),
     (40000.5, 25.0, 50.0, "40000.5"),
-    (400.0, -41.0, 50.0, "-41.0"),
-    (400.0, 71.0, 50.0, "71.0"),
-    (400.0, 25.0, -0.5, "-0.5"),
-    (400.0, 25.0, 100.5, "100.5"),
-    (400.0, math.nan, 50.0, "nan"),
+    (0.0, 25.0, 50.0, "exactly 0.0 ppm"),
+    (-0.0, 25.0, 50.0, "exactly 0.0 ppm"),
 ])
-def test_check_measurement_rejects_invalid_values_naming_value_and_raw_bytes(co2, t, rh, needle):
+def test_check_measurement_rejects_invalid_co2_naming_value_and_raw_bytes(co2, t, rh, needle):
     raw = p.encode_measurement(co2, t, rh)
     with pytest.raises(InvalidReadingError) as ei:
         p.check_measurement(co2, t, rh, raw, port="/dev/x")
@@ -150,9 +147,22 @@ def test_check_measurement_rejects_invalid_values_naming_value_and_raw_bytes(co2
     assert ei.value.data == raw
 
 
+@pytest.mark.parametrize("t,rh,want", [
+    (-41.0, 50.0, (math.nan, 50.0)),
+    (71.0, 50.0, (math.nan, 50.0)),
+    (25.0, -0.5, (25.0, math.nan)),
+    (25.0, 100.5, (25.0, math.nan)),
+    (math.nan, math.inf, (math.nan, math.nan)),
+])
+def test_an_invalid_temperature_or_humidity_keeps_the_co2_and_comes_back_as_nan(t, rh, want):
+    got = p.check_measurement(400.0, t, rh, p.encode_measurement(400.0, t, rh))
+    assert [math.isnan(g) for g in got] == [math.isnan(w) for w in want]
+    assert [g for g in got if not math.isnan(g)] == [w for w in want if not math.isnan(w)]
+
+
 def test_check_measurement_accepts_the_range_limits():
-    for vals in ((0.0, -40.0, 0.0), (40000.0, 70.0, 100.0)):
-        p.check_measurement(*vals, raw=p.encode_measurement(*vals))
+    for vals in ((0.001, -40.0, 0.0), (40000.0, 70.0, 100.0)):
+        assert p.check_measurement(*vals, raw=p.encode_measurement(*vals)) == vals[1:]
 
 
 def test_firmware_word_splits_into_major_and_minor():
@@ -258,3 +268,33 @@ def test_registers_are_big_endian_words():
     assert p.decode_registers(h("00 02 03 42")) == (2, 0x0342)
     assert p.encode_registers([2, 0x0342]) == h("00 02 03 42")
     assert struct.unpack(">f", p.encode_measurement(439.095, 0, 0)[:4])[0] == pytest.approx(439.095)
+
+
+@pytest.mark.parametrize("value", [True, False, 2.0, 1.5, "1", None])
+def test_write_request_refuses_bool_and_float_register_values(value):
+    with pytest.raises(ValueError, match="register value"):
+        p.encode_write_request(p.REG_MEASUREMENT_INTERVAL, value)
+
+
+@pytest.mark.parametrize("register", [True, 37.0])
+def test_write_and_read_requests_refuse_a_bool_or_float_register_address(register):
+    with pytest.raises(ValueError, match="register"):
+        p.encode_write_request(register, 2)
+    with pytest.raises(ValueError, match="register"):
+        p.encode_read_request(register, 1)
+
+
+def test_a_five_byte_read_reply_with_a_valid_crc_and_the_normal_function_code_is_a_frame_error():
+    reply = p.append_crc(bytes((p.SLAVE_ADDRESS, p.FC_READ_HOLDING, 0x02)))
+    assert len(reply) == 5 and p.frame_crc_ok(reply)
+    with pytest.raises(FrameError) as ei:
+        p.decode_read_response(reply, 1)
+    assert not isinstance(ei.value, p.ModbusExceptionError)
+
+
+def test_a_five_byte_write_reply_with_a_valid_crc_and_the_normal_function_code_is_a_frame_error():
+    request = p.encode_write_request(p.REG_MEASUREMENT_INTERVAL, 2)
+    reply = p.append_crc(bytes((p.SLAVE_ADDRESS, p.FC_WRITE_SINGLE, 0x00)))
+    with pytest.raises(FrameError) as ei:
+        p.check_write_echo(request, reply)
+    assert not isinstance(ei.value, p.ModbusExceptionError)
