@@ -185,8 +185,8 @@ def check_gas_sensor(sensor: GasSensor, clock: Clock, read_timeout_s: float = 5.
 def check_pose_source(pose: PoseSource, clock: Clock, fresh_timeout_s: float = 2.0,
                       poll_s: float = 0.01) -> None:
     """Lifecycle contract of a :class:`PoseSource`: latest() refused before open, a sane :class:`Pose2D` on
-    the driver clock after open, age_s() consistent with the stamp, a newer pose within ``fresh_timeout_s``,
-    close twice, latest() refused after close."""
+    the driver clock after open, no fault(), age_s() consistent with the stamp, a newer pose within
+    ``fresh_timeout_s``, close twice, latest() refused after close."""
     what = f"check_pose_source({type(pose).__name__})"
     _check_protocol(what, pose, PoseSource)
     _expect_state_error(what, pose.latest, "latest() before open()")
@@ -194,6 +194,9 @@ def check_pose_source(pose: PoseSource, clock: Clock, fresh_timeout_s: float = 2
     try:
         pose.open()
         p1 = _check_pose(what, pose.latest(), t0, clock)
+        fault = pose.fault()
+        if fault is not None:
+            raise _fail(what, f"fault() must be None on a healthy source, got {fault!r}")
         age = pose.age_s()
         t_after = clock.now()
         if isinstance(age, bool) or not isinstance(age, (int, float)) or not math.isfinite(age) or age < 0:

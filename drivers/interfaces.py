@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import Protocol, Tuple, runtime_checkable
+from typing import Optional, Protocol, Tuple, runtime_checkable
 
 
 @runtime_checkable
@@ -107,9 +107,13 @@ class GasSensor(Protocol):
 @runtime_checkable
 class PoseSource(Protocol):
     """A pose source: ``latest()`` is the newest pose (raises :class:`drivers.errors.DeviceTimeoutError` if none
-    has arrived yet); ``age_s()`` is how old it is on the source's clock (``inf`` if none)."""
+    has arrived yet); ``age_s()`` is how old it is on the source's clock (``inf`` if none); ``fault()`` is
+    ``None`` while the source trusts its input, else a sticky text starting with the fault's name (the Zenoh
+    source: ``"pose_publisher_conflict: ..."`` once a second publisher appears on its key). The mission raises a
+    failsafe on a fault and never uses the pose for motion while one is set."""
 
     def open(self) -> None: ...
     def latest(self) -> Pose2D: ...
     def age_s(self) -> float: ...
+    def fault(self) -> Optional[str]: ...
     def close(self) -> None: ...

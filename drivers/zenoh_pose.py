@@ -16,7 +16,7 @@ import math
 import struct
 import threading
 from dataclasses import dataclass, field
-from typing import Optional, Tuple
+from typing import Dict, Optional, Tuple
 
 import zenoh
 
@@ -252,6 +252,26 @@ class ZenohPoseConfig:
     transform: FrameTransform = field(default_factory=FrameTransform)
     open_timeout_s: float = rng_field(5.0, lo=0.0, hi=600.0)
     stale_after_s: float = rng_field(0.5, lo=1e-3, hi=600.0)
+    publisher_id: Optional[str] = field(default=None, metadata={
+        "doc": "zenoh id (hex) of the only publisher accepted; null: lock onto the first one seen"})
+
+
+ANONYMOUS_PUBLISHER = "anonymous"
+FAULT_PUBLISHER_CONFLICT = "pose_publisher_conflict"
+
+
+def publisher_identity(sample: zenoh.Sample) -> str:
+    """Who published ``sample``: the zenoh id (hex) of its source (``source_info``, set by some publishers), else
+    of the node that timestamped it (the publisher's own session, or the router it came through: the
+    zenoh-bridge-ros2dds is a router and timestamps what it routes), else :data:`ANONYMOUS_PUBLISHER`."""
+    info = getattr(sample, "source_info", None)
+    sid = getattr(info, "source_id", None) if info is not None else None
+    if sid is not None:
+        return str(sid.zid)
+    ts = sample.timestamp
+    if ts is not None:
+        return str(ts.get_id())
+    return ANONYMOUS_PUBLISHER
 
 
 @dataclass(frozen=True)
@@ -264,6 +284,9 @@ class PoseSourceStats:
     last_error: Optional[str]
     publisher_alive: bool
     age_s: float
+    publisher_id: Optional[str] = None       # the publisher the source is locked onto
+    foreign_samples: int = 0                 # samples from any other publisher (dropped)
+    foreign_publishers: Tuple[str, ...] = ()
 
 
 class ZenohPoseSource:
@@ -276,13 +299,20 @@ class ZenohPoseSource:
     is noticed at once (:meth:`publisher_alive`); a token never seen (a plain bridge) is no error.
 
     Pass ``session`` to share an open session (it is then not closed by :meth:`close`), else ``session_cfg``.
+
+    Publisher lock: the source accepts poses from ONE publisher (:func:`publisher_identity`): ``publisher_id``
+    if given, else the first one whose sample decodes. A sample from any other publisher is dropped, counted,
+    and raises the sticky fault :meth:`fault` (``"pose_publisher_conflict: ..."``) until :meth:`close`: a
+    second localiser on the key is either a misconfiguration or spoofing, and the mission stops trusting the
+    pose (its failsafe reads :meth:`fault`). Samples from a configured id that never arrive leave ``open()``
+    timing out with a message naming the publishers seen.
     """
 
     def __init__(self, session_cfg: Optional[ZenohSessionConfig], key: str = "Odometry",
                  transform: Optional[FrameTransform] = None, clock: Optional[Clock] = None,
                  open_timeout_s: float = 5.0, stale_after_s: float = 0.5,
                  liveliness_key: Optional[str] = "{key}/alive", session: Optional[zenoh.Session] = None,
-                 poll_s: float = 0.01):
+                 poll_s: float = 0.01, publisher_id: Optional[str] = None):
         if session_cfg is None and session is None:
             raise ValueError("ZenohPoseSource needs session_cfg or an open session")
         if not key or key.startswith("/") or key.startswith("rt/"):
@@ -300,13 +330,14 @@ class ZenohPoseSource:
         self._session: Optional[zenoh.Session] = None
         self._subs: list = []
         self._state = "new"            # new -> open -> closed
+        self.publisher_id = publisher_id
         self._reset_counters()
 
     @classmethod
     def from_config(cls, cfg: ZenohPoseConfig, clock: Optional[Clock] = None) -> ZenohPoseSource:
         return cls(cfg.session, key=cfg.key, transform=cfg.transform, clock=clock,
                    open_timeout_s=cfg.open_timeout_s, stale_after_s=cfg.stale_after_s,
-                   liveliness_key=cfg.liveliness_key)
+                   liveliness_key=cfg.liveliness_key, publisher_id=cfg.publisher_id)
 
     def _reset_counters(self) -> None:
         self._pose: Optional[Pose2D] = None
@@ -317,6 +348,9 @@ class ZenohPoseSource:
         self._last_error: Optional[str] = None
         self._token_seen = False
         self._token_alive = False
+        self._locked: Optional[str] = self.publisher_id
+        self._foreign = 0
+        self._foreign_ids: Dict[str, int] = {}
 
     @property
     def endpoint(self) -> str:
@@ -331,6 +365,14 @@ class ZenohPoseSource:
         if sample.kind != zenoh.SampleKind.PUT:
             return
         payload = sample.payload.to_bytes()
+        who = publisher_identity(sample)
+        with self._lock:
+            foreign = self._locked is not None and who != self._locked
+            if foreign:
+                self._received += 1
+                self._foreign += 1
+                self._foreign_ids[who] = self._foreign_ids.get(who, 0) + 1
+                return
         try:
             msg = _decode(payload, self.key)
         except FrameError as exc:
@@ -343,6 +385,12 @@ class ZenohPoseSource:
         pose = Pose2D(stamp_s=t, x_m=x, y_m=y, yaw_rad=yaw)
         with self._lock:
             self._received += 1
+            if self._locked is None:
+                self._locked = who                   # the first publisher whose sample decodes
+            elif who != self._locked:                # another thread locked onto someone else meanwhile
+                self._foreign += 1
+                self._foreign_ids[who] = self._foreign_ids.get(who, 0) + 1
+                return
             self._decoded += 1
             if self._pose is None or t >= self._pose.stamp_s:
                 self._pose, self._msg = pose, msg
@@ -395,6 +443,9 @@ class ZenohPoseSource:
                 text += "; nothing received (is the bridge running, the key and namespace right?)"
             if self._token_seen:
                 text += f"; liveliness token {'present' if self._token_alive else 'gone'}"
+            if self._foreign_ids:
+                text += (f"; {self._foreign} sample(s) from publisher(s) {', '.join(sorted(self._foreign_ids))}, "
+                         f"not the configured publisher_id {self.publisher_id}")
         return text
 
     def _teardown(self) -> None:
@@ -464,6 +515,17 @@ class ZenohPoseSource:
             token_gone = self._token_seen and not self._token_alive
         return token_gone or self.age_s() > self.stale_after_s
 
+    def fault(self) -> Optional[str]:
+        """``None`` while every pose came from the locked publisher; otherwise the sticky
+        ``"pose_publisher_conflict: ..."`` naming both publishers (until :meth:`close`)."""
+        self._require_open("fault()")
+        with self._lock:
+            if not self._foreign:
+                return None
+            others = ", ".join(f"{k} ({n} samples)" for k, n in sorted(self._foreign_ids.items()))
+            return (f"{FAULT_PUBLISHER_CONFLICT}: key {self.key!r} is locked to publisher {self._locked}, "
+                    f"but {others} also published on it")
+
     def stats(self) -> PoseSourceStats:
         """Counters so far (also after :meth:`close`, for the mission log)."""
         with self._lock:
@@ -471,4 +533,4 @@ class ZenohPoseSource:
             age = math.inf if pose is None else max(0.0, self.clock.now() - pose.stamp_s)
             alive = self._token_alive if self._token_seen else age <= self.stale_after_s
             return PoseSourceStats(self._received, self._decoded, self._undecodable, self._last_error,
-                                   alive, age)
+                                   alive, age, self._locked, self._foreign, tuple(sorted(self._foreign_ids)))

@@ -2,7 +2,9 @@
 ``nav_msgs/msg/Odometry`` on a Zenoh key, from a thread, with fault knobs.
 
 Like FAST-LIO2 (reference §3.1): frame ``camera_init``, child ``body``, twist all zeros, about 10 Hz, stamped
-with wall time. It also declares a liveliness token so a subscriber notices at once when it goes away.
+with wall time. It also declares a liveliness token so a subscriber notices at once when it goes away, and
+timestamps every sample with its session's clock (``stamp_samples``), as the bridge (a zenoh router, timestamping
+by default) does, so the subscriber can tell publishers apart (:func:`drivers.zenoh_pose.publisher_identity`).
 """
 
 from __future__ import annotations
@@ -58,7 +60,7 @@ class PosePublisher:
                  rate_hz: float = 10.0, transform: Optional[FrameTransform] = None,
                  faults: Optional[PoseFaults] = None, liveliness_key: Optional[str] = "{key}/alive",
                  stamp_clock: Callable[[], float] = time.time, big_endian: bool = False,
-                 session: Optional[zenoh.Session] = None):
+                 session: Optional[zenoh.Session] = None, stamp_samples: bool = True):
         if session_cfg is None and session is None:
             raise ValueError("PosePublisher needs session_cfg or an open session")
         if rate_hz <= 0:
@@ -70,6 +72,7 @@ class PosePublisher:
         self.faults = faults if faults is not None else PoseFaults()
         self.liveliness_key = liveliness_key.format(key=key) if liveliness_key else None
         self.big_endian = big_endian
+        self.stamp_samples = bool(stamp_samples)
         self._stamp_clock = stamp_clock
         self._session_cfg = session_cfg
         self._given_session = session
@@ -81,6 +84,13 @@ class PosePublisher:
         self._lock = threading.Lock()
         self.published = 0          # good samples put
         self.garbage_published = 0
+
+    @property
+    def zid(self) -> str:
+        """The zenoh id (hex) of this publisher's session, as :func:`publisher_identity` reports it."""
+        if self._session is None:
+            raise RuntimeError("publisher not started")
+        return str(self._session.zid())
 
     def current_message(self) -> OdometryMsg:
         """The message the next tick would publish (with the jump applied)."""
@@ -109,13 +119,15 @@ class PosePublisher:
             f = self.faults
             if not f.paused:
                 msg = self.current_message()
+                ts = self._session.new_timestamp() if self.stamp_samples else None  # type: ignore[union-attr]
                 if f.garbage:
                     bad = garbage_payloads(msg)
-                    self._publisher.put(bad[garbage_i % len(bad)])  # type: ignore[union-attr]
+                    self._publisher.put(bad[garbage_i % len(bad)], timestamp=ts)  # type: ignore[union-attr]
                     garbage_i += 1
                     self.garbage_published += 1
                 else:
-                    self._publisher.put(encode_odometry(msg, big_endian=self.big_endian))  # type: ignore
+                    self._publisher.put(encode_odometry(msg, big_endian=self.big_endian),  # type: ignore
+                                        timestamp=ts)
                     self.published += 1
             next_t += self.period_s
             self._stop.wait(max(0.0, next_t - time.monotonic()))

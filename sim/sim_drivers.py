@@ -339,6 +339,7 @@ class SimPoseFaults:
     jump_x_m: float = 0.0       # offset added to every pose (a LIO jump)
     jump_y_m: float = 0.0
     jump_yaw_rad: float = 0.0
+    foreign_publisher: bool = False   # another publisher appeared on the pose key: fault() reports it (sticky)
 
 
 class SimPoseSource(_Lifecycle):
@@ -361,6 +362,7 @@ class SimPoseSource(_Lifecycle):
         self.faults = SimPoseFaults()
         self._pose: Optional[Pose2D] = None
         self._next_due_s = math.inf
+        self._foreign_seen = False
 
     def open(self) -> None:
         with self._lock:
@@ -415,3 +417,12 @@ class SimPoseSource(_Lifecycle):
 
     def is_stale(self) -> bool:
         return self.age_s() > self.stale_after_s
+
+    def fault(self) -> Optional[str]:
+        """As :meth:`drivers.zenoh_pose.ZenohPoseSource.fault`: sticky once ``faults.foreign_publisher`` was set."""
+        with self._lock:
+            self._require_open("fault()")
+            self._foreign_seen = self._foreign_seen or self.faults.foreign_publisher
+            if not self._foreign_seen:
+                return None
+        return "pose_publisher_conflict: simulated second publisher on the pose key"

@@ -284,3 +284,81 @@ def test_close_leaves_no_threads_behind(link, state):
     pub.stop()
     pub.stop()
     assert wait_until(lambda: set(threading.enumerate()) <= before)
+
+
+# --- publisher lock (issue 11: no one else localises the robot)
+
+
+def _spoof_link():
+    """(real publisher's config, source config connecting to it AND listening for a second peer, spoofer's
+    config connecting to the source)."""
+    port_pub, port_src = free_tcp_port(), free_tcp_port()
+    pub = ZenohSessionConfig(listen=(tcp_endpoint(port_pub),))
+    src = ZenohSessionConfig(connect=(tcp_endpoint(port_pub),), listen=(tcp_endpoint(port_src),))
+    spoof = ZenohSessionConfig(connect=(tcp_endpoint(port_src),))
+    return pub, src, spoof
+
+
+def test_source_locks_onto_the_first_publisher_and_reports_no_fault(link, state):
+    with PosePublisher(link[0], state, rate_hz=RATE_HZ, transform=TF) as pub, make_source(link[1]) as src:
+        assert wait_until(lambda: src.stats().decoded >= 5, 2.0)
+        st = src.stats()
+        assert st.publisher_id == pub.zid and st.foreign_samples == 0 and st.foreign_publishers == ()
+        assert src.fault() is None
+
+
+def test_a_second_publisher_on_the_key_is_dropped_and_raises_a_sticky_fault(state):
+    pub_cfg, src_cfg, spoof_cfg = _spoof_link()
+    with PosePublisher(pub_cfg, state, rate_hz=RATE_HZ, transform=TF) as pub, make_source(src_cfg) as src:
+        assert src.fault() is None
+        with PosePublisher(spoof_cfg, RobotState(-5.0, -5.0, 0.0), rate_hz=RATE_HZ, transform=TF,
+                           liveliness_key=None) as spoof:
+            assert wait_until(lambda: src.stats().foreign_samples >= 5, 3.0)
+            for _ in range(10):
+                p = src.latest()
+                assert (p.x_m, p.y_m) == (pytest.approx(3.0), pytest.approx(4.0))   # never the spoofed pose
+                time.sleep(0.02)
+            fault = src.fault()
+            assert fault.startswith("pose_publisher_conflict:") and spoof.zid in fault and pub.zid in fault
+            assert src.stats().foreign_publishers == (spoof.zid,)
+        assert src.fault() is not None                # sticky: the spoofer going away does not clear it
+
+
+def test_a_configured_publisher_id_is_the_only_one_accepted(state):
+    pub_cfg, src_cfg, spoof_cfg = _spoof_link()
+    with PosePublisher(pub_cfg, state, rate_hz=RATE_HZ, transform=TF) as pub, \
+            PosePublisher(spoof_cfg, RobotState(-5.0, -5.0, 0.0), rate_hz=RATE_HZ, transform=TF,
+                          liveliness_key=None) as spoof:
+        src = make_source(src_cfg, publisher_id=pub.zid)
+        with src:
+            assert src.stats().publisher_id == pub.zid
+            assert wait_until(lambda: src.stats().foreign_samples >= 3, 3.0)
+            assert src.latest().x_m == pytest.approx(3.0)
+            assert spoof.zid in src.fault()
+
+
+def test_a_configured_publisher_id_that_never_publishes_fails_open_naming_who_did(link, state):
+    with PosePublisher(link[0], state, rate_hz=RATE_HZ, transform=TF) as pub:
+        src = make_source(link[1], publisher_id="0123456789abcdef", open_timeout_s=1.5)
+        with pytest.raises(DeviceTimeoutError) as ei:
+            src.open()
+        msg = str(ei.value)
+        assert pub.zid in msg and "publisher_id 0123456789abcdef" in msg
+
+
+def test_an_unstamped_publisher_is_anonymous_and_a_stamped_one_beside_it_is_a_conflict(state):
+    from drivers.zenoh_pose import ANONYMOUS_PUBLISHER
+    pub_cfg, src_cfg, spoof_cfg = _spoof_link()
+    with PosePublisher(pub_cfg, state, rate_hz=RATE_HZ, transform=TF, stamp_samples=False), \
+            make_source(src_cfg) as src:
+        assert src.stats().publisher_id == ANONYMOUS_PUBLISHER
+        with PosePublisher(spoof_cfg, RobotState(-5.0, -5.0, 0.0), rate_hz=RATE_HZ, transform=TF,
+                           liveliness_key=None):
+            assert wait_until(lambda: src.fault() is not None, 3.0)
+
+
+def test_pose_config_takes_a_publisher_id():
+    cfg = from_dict(ZenohPoseConfig, {"session": {"connect": ["tcp/127.0.0.1:7447"]},
+                                      "publisher_id": "a1b2c3"})
+    assert cfg.publisher_id == "a1b2c3"
+    assert ZenohPoseSource.from_config(cfg).publisher_id == "a1b2c3"

@@ -408,3 +408,16 @@ def test_driving_toward_the_source_raises_the_co2_reading(world, clock):
         b.stop()
         high = s.read(3.0).co2_ppm
     assert high > low + 10.0
+
+
+def test_sim_pose_source_reports_a_foreign_publisher_fault_and_keeps_it(world, clock):
+    src = SimPoseSource(world, clock)
+    src.open()
+    try:
+        assert src.fault() is None
+        src.faults.foreign_publisher = True
+        assert src.fault().startswith("pose_publisher_conflict:")
+        src.faults.foreign_publisher = False
+        assert src.fault() is not None
+    finally:
+        src.close()
