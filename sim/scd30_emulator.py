@@ -81,8 +81,9 @@ def plume_co2_source(world: PlumeWorld, sigma_env: float, beta: float, rng: np.r
     return source
 
 
-class _Exc(Exception):
-    """Internal: answer with Modbus exception ``code``."""
+class RegisterError(Exception):
+    """A register access the sensor refuses; ``code`` is the Modbus exception it answers with (02 address,
+    03 value). The I2C front end (:mod:`sim.scd30_i2c_emulator`) NACKs instead."""
 
     def __init__(self, code: int):
         super().__init__(code)
@@ -242,6 +243,29 @@ class SCD30Emulator:
         self._last_t = t_k
         self._next_t = t_k + self.period_s
 
+    # ------------------------------------------------------------------------------------------- register model
+
+    def read_registers(self, register: int, count: int, now: Optional[float] = None) -> bytes:
+        """The sensor model's register read (what both the Modbus and the I2C front ends serve): ``2 * count``
+        bytes, after taking every measurement the clock has passed. Reading the measurement registers clears
+        data-ready and applies the reading fault knobs. Raises :class:`RegisterError`."""
+        with self._lock:
+            self.advance(self.clock.now() if now is None else now)
+            return self._read(register, count)
+
+    def write_register(self, register: int, value: int, now: Optional[float] = None) -> None:
+        """The sensor model's register write; raises :class:`RegisterError`."""
+        with self._lock:
+            now = self.clock.now() if now is None else now
+            self.advance(now)
+            self._write(register, value, now)
+            self.writes.append((register, value))
+
+    def booting(self, now: Optional[float] = None) -> bool:
+        """True while the sensor reboots after a soft reset (it answers nothing)."""
+        with self._lock:
+            return (self.clock.now() if now is None else now) < self._boot_until
+
     # ------------------------------------------------------------------------------------------- protocol
 
     def handle_frame(self, frame: bytes, now: Optional[float] = None) -> Optional[bytes]:
@@ -269,16 +293,16 @@ class SCD30Emulator:
                     self._write(req.register, req.value, now)
                     self.writes.append((req.register, req.value))
                     return req.raw
-                raise _Exc(p.EXC_ILLEGAL_FUNCTION)
-            except _Exc as exc:
+                raise RegisterError(p.EXC_ILLEGAL_FUNCTION)
+            except RegisterError as exc:
                 return p.encode_exception_response(req.function_code, exc.code, self.slave)
 
     def _read(self, register: int, count: int) -> bytes:
         if not 1 <= count <= 125:
-            raise _Exc(p.EXC_ILLEGAL_DATA_VALUE)
+            raise RegisterError(p.EXC_ILLEGAL_DATA_VALUE)
         addrs = range(register, register + count)
         if any(a not in _READABLE for a in addrs):
-            raise _Exc(p.EXC_ILLEGAL_DATA_ADDRESS)
+            raise RegisterError(p.EXC_ILLEGAL_DATA_ADDRESS)
         m0 = p.REG_READ_MEASUREMENT
         words: List[int] = []
         meas: Optional[Tuple[int, ...]] = None
@@ -362,7 +386,7 @@ class SCD30Emulator:
         elif register == p.REG_ALTITUDE:
             self.altitude_m = value
         else:
-            raise _Exc(p.EXC_ILLEGAL_DATA_ADDRESS)
+            raise RegisterError(p.EXC_ILLEGAL_DATA_ADDRESS)
 
     # ------------------------------------------------------------------------------------------- thread
 
@@ -419,4 +443,4 @@ class SCD30Emulator:
 
 def _require(ok: bool) -> None:
     if not ok:
-        raise _Exc(p.EXC_ILLEGAL_DATA_VALUE)
+        raise RegisterError(p.EXC_ILLEGAL_DATA_VALUE)

@@ -62,7 +62,59 @@ except ImportError:  # pragma: no cover - not POSIX
     _PORT_ERRORS = (serial.SerialException, OSError)
 
 
-class SCD30Sensor:
+class FreshReads:
+    """``GasSensor.read`` as both SCD30 transports implement it (Modbus here, I2C in
+    :mod:`drivers.scd30.i2c_driver`): a subclass provides ``_require_open``, ``data_ready``,
+    ``_drop_measurement``, ``read_measurement``, ``_clock``, ``poll_s`` and ``url``, and calls
+    ``_started()`` after every start or reset command."""
+
+    _clock: Clock
+    poll_s: float
+    url: str
+    _discard_next: bool = False
+    samples_discarded: int = 0
+
+    def _require_open(self) -> object: ...
+    def data_ready(self) -> bool: ...
+    def _drop_measurement(self) -> None: ...
+    def read_measurement(self) -> GasSample: ...
+
+    def _started(self) -> None:
+        self._discard_next = True
+
+    def read(self, timeout_s: float) -> GasSample:
+        """The first sample measured after this call began, waiting up to ``timeout_s`` on the clock.
+
+        A sample already pending when the call starts was measured before it and is read and discarded (this
+        clears data-ready), and so is the first sample after a (re)start (module docstring). Raises
+        :class:`DeviceTimeoutError` if no new sample comes in time, :class:`InvalidReadingError` for a NaN,
+        out-of-range or exactly-zero CO2 value, or the link error of a failed request.
+        """
+        if not (isinstance(timeout_s, (int, float)) and math.isfinite(timeout_s) and timeout_s >= 0):
+            raise ValueError(f"timeout_s must be a finite number >= 0, got {timeout_s!r}")
+        self._require_open()
+        deadline = self._clock.now() + timeout_s
+        if self.data_ready():
+            self._drop_measurement()                     # stale: measured before the call
+            if self._discard_next:                       # it was also the first sample after a start
+                self._discard_next = False
+                self.samples_discarded += 1
+        while True:
+            if self.data_ready():
+                if not self._discard_next:
+                    return self.read_measurement()
+                self._drop_measurement()                 # the first after a start (maybe 0 ppm)
+                self._discard_next = False
+                self.samples_discarded += 1
+                continue
+            remaining = deadline - self._clock.now()
+            if remaining <= _CLOCK_EPS_S:   # a clock may not advance by less (SimClock: 1e-12 s)
+                raise DeviceTimeoutError(f"no new measurement within {timeout_s:g} s (data-ready stayed 0)",
+                                         port=self.url)
+            self._clock.sleep(min(self.poll_s, remaining))
+
+
+class SCD30Sensor(FreshReads):
     """Sensirion SCD30 (SparkFun SEN-15112, SEL pulled high) on a serial URL (device path, pty, ``socket://``).
 
     Construction does no I/O. ``open()`` opens the port, waits up to ``open_timeout_s`` for the firmware
@@ -150,37 +202,6 @@ class SCD30Sensor:
 
     # ------------------------------------------------------------------------------------------- GasSensor
 
-    def read(self, timeout_s: float) -> GasSample:
-        """The first sample measured after this call began, waiting up to ``timeout_s`` on the clock.
-
-        A sample already pending when the call starts was measured before it and is read and discarded (this
-        clears data-ready), and so is the first sample after a (re)start (module docstring). Raises
-        :class:`DeviceTimeoutError` if no new sample comes in time, :class:`InvalidReadingError` for a NaN,
-        out-of-range or exactly-zero CO2 value, or the link error of a failed request.
-        """
-        if not (isinstance(timeout_s, (int, float)) and math.isfinite(timeout_s) and timeout_s >= 0):
-            raise ValueError(f"timeout_s must be a finite number >= 0, got {timeout_s!r}")
-        self._require_open()
-        deadline = self._clock.now() + timeout_s
-        if self.data_ready():
-            self._read_bytes(p.REG_READ_MEASUREMENT, p.MEASUREMENT_REGISTERS)  # stale: discard
-            if self._discard_next:                       # it was also the first sample after a start
-                self._discard_next = False
-                self.samples_discarded += 1
-        while True:
-            if self.data_ready():
-                if not self._discard_next:
-                    return self.read_measurement()
-                self._read_bytes(p.REG_READ_MEASUREMENT, p.MEASUREMENT_REGISTERS)  # first after a start
-                self._discard_next = False
-                self.samples_discarded += 1
-                continue
-            remaining = deadline - self._clock.now()
-            if remaining <= _CLOCK_EPS_S:   # a clock may not advance by less (SimClock: 1e-12 s)
-                raise DeviceTimeoutError(f"no new measurement within {timeout_s:g} s (data-ready stayed 0)",
-                                         port=self.url)
-            self._clock.sleep(min(self.poll_s, remaining))
-
     # ------------------------------------------------------------------------------------------- commands
 
     def firmware_version(self) -> Tuple[int, int]:
@@ -199,7 +220,7 @@ class SCD30Sensor:
         """Start (or re-parameterise) continuous measurement; ``pressure_mbar`` 700-1400, or 0 for none."""
         _check_pressure(pressure_mbar)
         self._write_register(p.REG_START_CONTINUOUS, pressure_mbar)
-        self._discard_next = True
+        self._started()
 
     def stop_continuous(self) -> None:
         self._write_register(p.REG_STOP_CONTINUOUS, 1)
@@ -207,6 +228,9 @@ class SCD30Sensor:
     def data_ready(self) -> bool:
         """Register 0x0027: a measurement is waiting to be read."""
         return self._read_word(p.REG_DATA_READY) == 1
+
+    def _drop_measurement(self) -> None:
+        self._read_bytes(p.REG_READ_MEASUREMENT, p.MEASUREMENT_REGISTERS)
 
     def read_measurement(self) -> GasSample:
         """Read registers 0x0028-0x002D now (whether or not data-ready is set; it clears data-ready).
@@ -220,7 +244,7 @@ class SCD30Sensor:
         """Reboot the sensor, wait ``boot_s`` on the clock, then up to ``open_timeout_s`` for it to answer.
         Its NVM settings (interval, continuous mode, ASC, offsets) survive."""
         self._write_register(p.REG_SOFT_RESET, 1)
-        self._discard_next = True
+        self._started()
         self._clock.sleep(self.boot_s)
         self._wait_for_firmware()
 
