@@ -50,3 +50,49 @@ class PtyLink:
                 os.close(fd)
             except OSError:
                 pass
+
+
+class NullModem:
+    """Two ptys joined master to master by a thread (``fieldste-nullmodem``): what one side's program writes on
+    ``port_a`` the other reads on ``port_b`` and back, like two serial ports on a null-modem cable. For running a
+    third-party slave (a pymodbus server) that opens a port path itself, opposite our driver."""
+
+    def __init__(self) -> None:
+        import threading
+        self.a, self.b = PtyLink(), PtyLink()
+        self.port_a, self.port_b = self.a.port, self.b.port
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="fieldste-nullmodem", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        fds = {self.a.master_fd: self.b, self.b.master_fd: self.a}
+        while not self._stop.is_set():
+            try:
+                ready, _, _ = select.select(list(fds), [], [], 0.02)
+            except (OSError, ValueError):
+                return
+            for fd in ready:
+                try:
+                    data = os.read(fd, 4096)
+                except OSError:
+                    continue
+                if data:
+                    try:
+                        fds[fd].write(data)
+                    except OSError:
+                        pass
+
+    def close(self) -> None:
+        """Stop the thread and close both ptys. Idempotent."""
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=2.0)
+        self.a.close()
+        self.b.close()
+
+    def __enter__(self) -> NullModem:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
