@@ -204,6 +204,17 @@ if id -nG "$SVC_USER" 2>/dev/null | tr ' ' '\n' | grep -qx dialout; then
 else
     run usermod -aG dialout "$SVC_USER"
 fi
+# the I2C buses (an SCD30 on I2C) belong to group i2c (99-fieldste.rules)
+if getent group i2c >/dev/null 2>&1; then
+    ok "group i2c exists"
+else
+    run groupadd --system i2c
+fi
+if id -nG "$SVC_USER" 2>/dev/null | tr ' ' '\n' | grep -qx i2c; then
+    ok "$SVC_USER is in i2c"
+else
+    run usermod -aG i2c "$SVC_USER"
+fi
 
 # --------------------------------------------------------------------------------------------------- 3. venv
 say "--- 3. Python environment (runtime dependencies only: no extras, no torch)"
@@ -260,6 +271,7 @@ say "--- 6. udev rules: /dev/limo, /dev/scd30 (MODE 0660, GROUP dialout)"
 if install_file "$SCRIPT_DIR/99-fieldste.rules" "$UDEV_RULES" 0644; then
     run udevadm control --reload-rules
     run udevadm trigger --subsystem-match=tty
+    run udevadm trigger --subsystem-match=i2c-dev
 fi
 
 # --------------------------------------------------------------------------------------------------- 7. UART

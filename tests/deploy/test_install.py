@@ -139,7 +139,7 @@ def test_script_refuses_a_real_install_without_root():
 
 def test_udev_rules_give_limo_and_scd30_stable_names_for_dialout():
     rules = [ln for ln in (DEPLOY / "99-fieldste.rules").read_text().splitlines()
-             if ln.strip() and not ln.lstrip().startswith("#")]
+             if ln.strip() and not ln.lstrip().startswith("#") and 'SUBSYSTEM=="i2c-dev"' not in ln]
     names = [re.search(r'SYMLINK\+="([^"]+)"', ln).group(1) for ln in rules]
     assert sorted(names) == ["limo", "scd30"]           # exactly one active rule per device
     for ln in rules:
@@ -147,11 +147,20 @@ def test_udev_rules_give_limo_and_scd30_stable_names_for_dialout():
     assert any('KERNEL=="ttyTHS0"' in ln for ln in rules)
 
 
+def test_udev_rules_give_the_i2c_buses_to_group_i2c_and_the_unit_and_installer_use_it():
+    rules = [ln for ln in (DEPLOY / "99-fieldste.rules").read_text().splitlines()
+             if 'SUBSYSTEM=="i2c-dev"' in ln and not ln.lstrip().startswith("#")]
+    assert len(rules) == 1 and 'GROUP="i2c"' in rules[0] and 'MODE="0660"' in rules[0]
+    assert 'KERNEL=="i2c-[0-9]*"' in rules[0]
+    script = (DEPLOY / "install.sh").read_text()
+    assert 'usermod -aG i2c "$SVC_USER"' in script and "groupadd --system i2c" in script
+
+
 def test_unit_runs_the_mission_as_a_non_root_user_and_restarts_on_failure():
     text = (DEPLOY / "fieldste.service").read_text()
     keys = dict(ln.split("=", 1) for ln in text.splitlines() if "=" in ln and not ln.startswith("#"))
     assert keys["ExecStart"] == "@PREFIX@/venv/bin/fieldste mission --config @CONFDIR@/lab-limo.yaml"
-    assert keys["User"] == "@USER@" and keys["SupplementaryGroups"] == "dialout"
+    assert keys["User"] == "@USER@" and keys["SupplementaryGroups"].split() == ["dialout", "i2c"]
     assert keys["Restart"] == "on-failure" and float(keys["RestartSec"]) > 0
     assert "network-online.target" in keys["After"] and keys["WantedBy"] == "multi-user.target"
 
