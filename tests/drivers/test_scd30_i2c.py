@@ -211,3 +211,14 @@ def test_emulator_nacks_another_address_an_unknown_command_and_a_bad_argument_cr
     assert model.interval_s == 2
     status, _, rx = bus.transceive(0x61, b"\xd1\x00", 3, 0.0, 0.0)
     assert status == 0 and i2c.decode_words(rx) == (0x0342,)
+
+
+def test_make_scd30_builds_the_driver_of_the_bus_and_says_which():
+    from drivers.scd30 import SCD30Sensor, make_scd30
+    drv, text = make_scd30("i2c", "/dev/i2c-1", interval_s=4)
+    assert isinstance(drv, SCD30I2cSensor) and drv.device == "/dev/i2c-1" and drv.interval_s == 4
+    assert "bus i2c" in text and "/dev/i2c-1" in text
+    drv, text = make_scd30("modbus", "/dev/scd30", retries=0)
+    assert isinstance(drv, SCD30Sensor) and drv.retries == 0 and "bus modbus" in text
+    with pytest.raises(ValueError, match="'can'"):
+        make_scd30("can", "/dev/x")
