@@ -453,21 +453,33 @@ def test_delay_longer_than_the_open_timeout_fails_open(emu, faults):
         make_base(emu.port, open_timeout_s=0.2).open()
 
 
-def test_estop_refuses_motion_disarms_and_requires_rearm_after_clearing(base, emu, faults):
+@pytest.mark.parametrize("knob, needle", [("estop", "E-stop"), ("vehicle_exception", "vehicle exception")])
+def test_device_stop_refuses_motion_disarms_and_requires_rearm_after_clearing(base, emu, faults, knob, needle):
+    """E-stop (vehicle_state 1) and vehicle exception (2): a zero frame is sent, the base disarms, arm and
+    command_velocity are refused while it lasts, and motion needs a new arm() once it clears."""
+    def reported() -> bool:
+        st = base.status()
+        return st.estop if knob == "estop" else "vehicle_exception" in st.faults
+
     base.arm()
     base.command_velocity(0.3, 0.0)
     assert wait_until(lambda: emu.linear_mps > 0.1, 0.5)
-    faults.estop = True
-    assert wait_until(lambda: base.status().estop, 0.5)
+    t_fault = emu.clock.now()
+    setattr(faults, knob, True)
+    assert wait_until(reported, 0.5)
     assert not base.status().armed
-    with pytest.raises(DeviceReportedError, match="E-stop"):
+    assert base.status().estop == (knob == "estop")
+    zeros = [f for _, f in emu.received(p.ID_MOTION_COMMAND, since_s=t_fault)
+             if p.decode_motion_command(f.data) == p.MotionCommand(0.0, 0.0, 0.0, 0.0)]
+    assert zeros, "no zero command was sent when the device reported the stop"
+    with pytest.raises(DeviceReportedError, match=needle):
         base.command_velocity(0.3, 0.0)
-    with pytest.raises(DeviceReportedError, match="E-stop"):
+    with pytest.raises(DeviceReportedError, match=needle):
         base.arm()
     assert wait_until(lambda: emu.linear_mps == 0.0, 0.2)
-    faults.estop = False
-    assert wait_until(lambda: not base.status().estop, 0.5)
-    with pytest.raises(DriverStateError, match="E-stop"):
+    setattr(faults, knob, False)
+    assert wait_until(lambda: not reported(), 0.5)
+    with pytest.raises(DriverStateError, match=needle):
         base.command_velocity(0.3, 0.0)          # no resume by itself
     base.arm()
     base.command_velocity(0.3, 0.0)
@@ -620,31 +632,6 @@ def test_switching_to_ackermann_while_armed_disarms(base, emu, faults):
 
 
 # ------------------------------------------------------------------------------------------------ faults (issue 15)
-
-def test_vehicle_exception_refuses_motion_disarms_and_requires_rearm_after_clearing(base, emu, faults):
-    base.arm()
-    base.command_velocity(0.3, 0.0)
-    assert wait_until(lambda: emu.linear_mps > 0.1, 0.5)
-    t_fault = emu.clock.now()
-    faults.vehicle_exception = True
-    assert wait_until(lambda: "vehicle_exception" in base.status().faults, 0.5)
-    assert not base.status().armed and not base.status().estop
-    zeros = [f for _, f in emu.received(p.ID_MOTION_COMMAND, since_s=t_fault)
-             if p.decode_motion_command(f.data) == p.MotionCommand(0.0, 0.0, 0.0, 0.0)]
-    assert zeros, "no zero command was sent when the device reported the exception"
-    with pytest.raises(DeviceReportedError, match="vehicle exception"):
-        base.command_velocity(0.3, 0.0)
-    with pytest.raises(DeviceReportedError, match="vehicle exception"):
-        base.arm()
-    assert wait_until(lambda: emu.linear_mps == 0.0, 0.2)
-    faults.vehicle_exception = False
-    assert wait_until(lambda: "vehicle_exception" not in base.status().faults, 0.5)
-    with pytest.raises(DriverStateError, match="vehicle exception"):
-        base.command_velocity(0.3, 0.0)          # no resume by itself
-    base.arm()
-    base.command_velocity(0.3, 0.0)
-    assert wait_until(lambda: emu.linear_mps > 0.1, 0.5)
-
 
 def test_a_fault_in_one_system_state_frame_only_is_not_reported_and_does_not_disarm(base, emu, faults):
     base.arm()
