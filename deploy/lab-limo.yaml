@@ -30,6 +30,7 @@ drivers:
     baudrate: 460800
     open_timeout_s: 2.0
   scd30:
+    bus: modbus                  # modbus: url is the serial adapter; i2c: url is the bus, e.g. /dev/i2c-1 (SEN-15112 as shipped)
     url: /dev/scd30
     interval_s: 2
     pressure_mbar: 1013

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Dict, Optional, Tuple
@@ -51,7 +52,7 @@ class ConversionConfig:
         if self.mode == "fixed":
             return self.factor_mg_m3_per_ppm
         t = self.temperature_c
-        if self.use_sensor_temperature and sample_temperature_c is not None:
+        if self.use_sensor_temperature and sample_temperature_c is not None and math.isfinite(sample_temperature_c):
             t = float(sample_temperature_c)
         return co2_mg_m3_per_ppm(t, self.pressure_hpa)
 
@@ -132,12 +133,16 @@ class LimoConfig:
     url: Optional[str] = None
     baudrate: int = rng_field(460800, lo=1200, hi=4000000)
     open_timeout_s: float = rng_field(1.0, lo=0.01, hi=60.0)
-    stream_hz: float = rng_field(20.0, lo=10.0, hi=200.0)
+    stream_hz: float = rng_field(50.0, lo=10.0, hi=200.0, doc="0x111 command stream; the vendor asks >= 50 Hz")
     status_timeout_s: float = rng_field(0.5, lo=0.01, hi=60.0)
 
 
 @dataclass(frozen=True)
 class SCD30Config:
+    """The SCD30: ``bus: modbus`` (``url`` a serial URL, e.g. /dev/scd30) or ``bus: i2c`` (``url`` the I2C bus
+    device, e.g. /dev/i2c-1; the SEN-15112 as shipped). ``response_timeout_s`` and ``retries`` are Modbus only."""
+
+    bus: str = _choice("modbus", ("modbus", "i2c"), doc="modbus: serial URL in url; i2c: /dev/i2c-N in url")
     url: Optional[str] = None
     interval_s: int = rng_field(2, lo=2, hi=1800)
     pressure_mbar: int = rng_field(0, lo=0, hi=1400)
@@ -165,7 +170,11 @@ class DriversConfig:
             if not self.limo.url:
                 raise ConfigError(f"{pre}limo.url: required for real drivers (e.g. /dev/ttyTHS1)")
             if not self.scd30.url:
-                raise ConfigError(f"{pre}scd30.url: required for real drivers (e.g. /dev/scd30)")
+                example = "/dev/i2c-1" if self.scd30.bus == "i2c" else "/dev/scd30"
+                raise ConfigError(f"{pre}scd30.url: required for real drivers (e.g. {example})")
+            if self.scd30.bus == "i2c" and "://" in self.scd30.url:
+                raise ConfigError(f"{pre}scd30.url: {self.scd30.url!r} is a serial URL, but bus is i2c: give the "
+                                  f"I2C bus device (e.g. /dev/i2c-1), or set bus: modbus")
             if self.pose is None:
                 raise ConfigError(f"{pre}pose: required for real drivers (the FAST-LIO2 Zenoh session)")
 

@@ -231,19 +231,19 @@ def _alive_fn(pose) -> Callable[[], bool]:
 
 def _real_rig(cfg: MissionConfig) -> Rig:
     from drivers.limo.driver import LimoBase
-    from drivers.scd30.driver import SCD30Sensor
+    from drivers.scd30 import make_scd30
     from drivers.zenoh_pose import ZenohPoseSource
     d = cfg.drivers
     clock = MonotonicClock()
     assert d.limo.url and d.scd30.url and d.pose is not None   # validated by the config
     base = LimoBase(d.limo.url, baudrate=d.limo.baudrate, clock=clock, open_timeout_s=d.limo.open_timeout_s,
                     stream_hz=d.limo.stream_hz, status_timeout_s=d.limo.status_timeout_s)
-    gas = SCD30Sensor(d.scd30.url, clock=clock, interval_s=d.scd30.interval_s, pressure_mbar=d.scd30.pressure_mbar,
-                      response_timeout_s=d.scd30.response_timeout_s, open_timeout_s=d.scd30.open_timeout_s,
-                      retries=d.scd30.retries, poll_s=d.scd30.poll_s)
+    gas, gas_ident = make_scd30(d.scd30.bus, d.scd30.url, clock=clock, interval_s=d.scd30.interval_s,
+                                pressure_mbar=d.scd30.pressure_mbar, response_timeout_s=d.scd30.response_timeout_s,
+                                open_timeout_s=d.scd30.open_timeout_s, retries=d.scd30.retries, poll_s=d.scd30.poll_s)
     pose = ZenohPoseSource.from_config(d.pose, clock=clock)
     ident = {"base": f"drivers.limo.LimoBase {d.limo.url} @ {d.limo.baudrate}",
-             "gas": f"drivers.scd30.SCD30Sensor {d.scd30.url}",
+             "gas": gas_ident,
              "pose": f"drivers.zenoh_pose.ZenohPoseSource {d.pose.key} via {d.pose.session.describe()}",
              "clock": "MonotonicClock"}
     return Rig("real", clock, base, gas, pose, ident, session_alive=_alive_fn(pose))

@@ -87,3 +87,34 @@ def test_config_file_errors_name_the_file(tmp_path):
     p.write_text("seed: -3\n")
     with pytest.raises(ConfigError, match=r"bad.yaml: seed: -3 is out of range"):
         load_mission_config(p)
+
+
+def test_the_gas_sensor_bus_is_modbus_or_i2c_and_the_real_rig_builds_and_names_it():
+    from mission.runner import build_rig
+    drv = {"kind": "real", "limo": {"url": "/dev/limo"}, "scd30": {"bus": "i2c", "url": "/dev/i2c-1"},
+           "pose": {"session": {"connect": ["tcp/127.0.0.1:7447"]}}}
+    plume = {"tau_s": 50, "D_m2_s": 0.2, "V_m_s": 0.1, "chi_deg": 0}
+    cfg = mission_config_from_dict({"drivers": drv, "plume": plume})
+    assert cfg.drivers.scd30.bus == "i2c" and mission_config_from_dict({}).drivers.scd30.bus == "modbus"
+    rig = build_rig(cfg, cfg.env_config())          # construction does no I/O
+    try:
+        from drivers.scd30 import SCD30I2cSensor
+        assert isinstance(rig.gas, SCD30I2cSensor) and rig.gas.device == "/dev/i2c-1"
+        assert "bus i2c" in rig.identities["gas"] and "/dev/i2c-1" in rig.identities["gas"]
+    finally:
+        rig.close()
+    with pytest.raises(ConfigError, match="drivers.scd30.bus: 'can' is not allowed"):
+        mission_config_from_dict({"drivers": {"scd30": {"bus": "can"}}})
+    bad = dict(drv, scd30={"bus": "i2c", "url": "socket://10.0.0.2:502"})
+    with pytest.raises(ConfigError, match="drivers.scd30.url: .* is a serial URL, but bus is i2c"):
+        mission_config_from_dict({"drivers": bad, "plume": plume})
+
+
+def test_the_base_streams_commands_at_50_hz_by_default():
+    assert mission_config_from_dict({}).drivers.limo.stream_hz == 50.0
+
+
+def test_a_nan_sensor_temperature_falls_back_to_the_configured_one():
+    import math
+    cfg = ConversionConfig(use_sensor_temperature=True)
+    assert cfg.factor(math.nan) == ConversionConfig().factor()
