@@ -66,7 +66,7 @@ class SamplingConfig:
     samples_to_average: int = rng_field(1, lo=1, hi=1000, doc="readings averaged into one measurement")
     read_timeout_s: float = rng_field(10.0, lo=0.01, hi=3600.0, doc="per sensor read")
     background: str = _choice("settle", ("settle", "fixed"),
-                              doc="settle: mean of the readings during SETTLE; fixed: background_ppm")
+                              doc="settle: median of the readings during SETTLE; fixed: background_ppm")
     background_ppm: float = rng_field(420.0, lo=0.0, hi=40000.0, doc="used when background is fixed")
     background_min_samples: int = rng_field(1, lo=1, hi=100000, doc="SETTLE lasts until this many are read")
     tick_s: float = rng_field(0.1, lo=0.001, hi=10.0, doc="loop period of waits and failsafe checks")

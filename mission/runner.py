@@ -692,7 +692,7 @@ class MissionRunner:
     def _on_transition(self, old: MissionState, new: MissionState, event: str, now: float) -> None:
         if old.phase is Phase.SETTLE and new.phase is Phase.SENSE and self.background_ppm is None:
             vals = np.array(self.background_samples, float)
-            self.background_ppm = float(vals.mean())
+            self.background_ppm = float(np.median(vals))        # robust to a stray reading (issue 9)
             self.log.write("background", now, background_ppm=self.background_ppm, n=int(vals.size),
                            std_ppm=float(vals.std()) if vals.size > 1 else 0.0, source="settle")
         elif old.phase is Phase.SETTLE and new.phase is Phase.SENSE and self.resume is None:

@@ -84,3 +84,27 @@ def test_hil_mission_finds_the_source_within_one_metre(tmp_path):
     assert result.reason == "converged"
     assert result.error_m < 1.0
     assert replay(str(log.path)).match
+
+
+@pytest.mark.timeout(120)
+def test_hil_mission_survives_an_scd30_whose_first_reading_after_start_is_zero(tmp_path):
+    """The SCD30 firmware's 0 ppm first reading after a (re)start must not become the background (it would make
+    every later reading look like a 420 ppm plume): the driver drops it, and the background is a median."""
+    from sim.scd30_emulator import SCD30Emulator
+    cfg = hil_cfg(seed=27, max_steps=2)
+    env = cfg.env_config()
+    rig = build_rig(cfg, env)
+    scd = next(e for e in rig.emulators if isinstance(e, SCD30Emulator))
+    scd.faults.zero_after_start = True
+    path = tmp_path / LOG_NAME
+    try:
+        with MissionLog(path) as log:
+            result = MissionRunner(cfg, rig, log, env=env).run()
+        assert rig.gas.samples_discarded >= 1
+    finally:
+        rig.close()
+    log = read_log(path)
+    assert result.reason in ("step_limit", "converged")
+    bg = log.of("background")[0]["background_ppm"]
+    assert bg == pytest.approx(cfg.drivers.sim.background_ppm, abs=60.0)
+    assert all(v > 0.0 for s in log.of("sample") for v in [s["co2_ppm"]])

@@ -8,6 +8,7 @@ import math
 from pathlib import Path
 from typing import Any, Callable, Dict, Optional
 
+import numpy as np
 import pytest
 
 from mission.config import MissionConfig, default_mission_config
@@ -88,7 +89,7 @@ def test_settle_is_observed_and_the_background_is_read_during_it(nominal):
     assert len(settle_samples) >= 119 and all(s["t_s"] <= 240.0 + 2.0 for s in settle_samples)
     bg = log.last("background")
     assert bg["n"] == len(settle_samples)
-    assert bg["background_ppm"] == pytest.approx(sum(s["co2_ppm"] for s in settle_samples) / len(settle_samples))
+    assert bg["background_ppm"] == pytest.approx(float(np.median([s["co2_ppm"] for s in settle_samples])))
     assert abs(bg["background_ppm"] - 420.0) < 5.0
     assert phases(log)[:2] == [("SETTLE", "start"), ("SENSE", "settled")]
 
