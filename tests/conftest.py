@@ -25,6 +25,7 @@ def _open_fds():
 def pytest_addoption(parser):
     parser.addoption("--hw-limo", default=None, help="serial URL of a real Limo base (e.g. /dev/ttyTHS0)")
     parser.addoption("--hw-scd30", default=None, help="serial URL of a real SCD30 (e.g. /dev/scd30)")
+    parser.addoption("--hw-scd30-i2c", default=None, help="I2C bus of a real SCD30 (e.g. /dev/i2c-1)")
     parser.addoption("--hw-zenoh", default=None, help="Zenoh endpoint of a real FAST-LIO2 bridge (tcp/IP:7447)")
 
 

@@ -222,3 +222,13 @@ def test_make_scd30_builds_the_driver_of_the_bus_and_says_which():
     assert isinstance(drv, SCD30Sensor) and drv.retries == 0 and "bus modbus" in text
     with pytest.raises(ValueError, match="'can'"):
         make_scd30("can", "/dev/x")
+
+
+@pytest.mark.hardware
+def test_gas_sensor_conformance_on_a_real_i2c_scd30(request):
+    from drivers.interfaces import MonotonicClock
+    bus = request.config.getoption("--hw-scd30-i2c")
+    if not bus:
+        pytest.skip("needs --hw-scd30-i2c /dev/i2c-N")
+    clock = MonotonicClock()
+    check_gas_sensor(SCD30I2cSensor(bus, clock=clock, open_timeout_s=5.0), clock, read_timeout_s=10.0)
