@@ -129,6 +129,9 @@ class KinematicPose:
     def age_s(self) -> float:
         return math.inf if self._pose is None else self.clock.now() - self._pose.stamp_s
 
+    def fault(self) -> Optional[str]:
+        return None
+
     def close(self) -> None:
         self.clock.remove_listener(self._step)
 
