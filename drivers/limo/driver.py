@@ -219,7 +219,12 @@ class LimoBase:
         for t in self._threads:
             t.start()
         t0 = self._clock.now()
-        deadline, last_send = t0 + self.open_timeout_s, -math.inf
+        deadline, last_send = t0 + self.open_timeout_s, t0
+        try:
+            self._write(p.encode_enable_command_mode())       # first, as the vendor drivers do
+        except ConnectionLostError:
+            self._shutdown()
+            raise
         while True:
             with self._lock:
                 got, err = self._sys is not None, self._link_error

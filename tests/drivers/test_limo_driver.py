@@ -357,7 +357,7 @@ def test_missing_system_state_fails_open_naming_the_frames_that_did_arrive(emu, 
     with pytest.raises(DeviceTimeoutError) as ei:
         make_base(emu.port, open_timeout_s=0.2).open()
     msg = str(ei.value)
-    assert "0x221" in msg and "0x311" in msg and "(bytes: 55 0E 02 21" in msg
+    assert "0x221" in msg and "0x311" in msg and "(bytes: 55 0E " in msg and "0x211, " not in msg
 
 
 def test_missing_motion_state_makes_status_raise(base, faults):

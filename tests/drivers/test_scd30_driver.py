@@ -218,7 +218,8 @@ def test_noisy_readings_average_to_the_source_within_the_repeatability(clock, em
 def test_after_a_step_the_reading_follows_one_minus_exp_of_minus_t_over_tau(clock, emulators, sensors,
                                                                               interval_s):
     tau = 20.0
-    r = make_rig(clock, emulators, sensors, ppm=400.0, emu_kw=dict(tau63_s=tau), interval_s=interval_s)
+    r = make_rig(clock, emulators, sensors, ppm=400.0, emu_kw=dict(tau63_s=tau), interval_s=interval_s,
+                 retries=2)                       # not a timeout test: a reply late on a loaded machine is retried
     before = r.sensor.read(3.0 * interval_s)          # two intervals: the first sample after a start is dropped
     assert before.co2_ppm == pytest.approx(400.0, abs=1e-3)
     r.source.ppm = 1400.0   # the step, between two samples
