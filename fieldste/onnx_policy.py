@@ -20,6 +20,7 @@ from typing import Optional, Sequence
 import numpy as np
 
 from fieldste.config import EnvConfig
+from fieldste.episode import inside_area, next_position
 from fieldste.features import FEATURE_LAYOUT, BeliefFeatures, feature_size
 from fieldste.filter import ParticleFilter
 
@@ -124,7 +125,25 @@ class OnnxPolicy:
             h = float(math.atan2(float(out[1]), float(out[0])))
         if not math.isfinite(h):
             raise PolicyModelError(f"{self.model_path}: the model returned a non-finite heading {out.tolist()}")
-        return h
+        self.last_raw_heading = h
+        return keep_inside(h, position_xy, self.cfg)
+
+
+GUARD_STEP_DEG = 5.0
+"""Resolution of :func:`keep_inside`'s search for a heading that stays in the area."""
+
+
+def keep_inside(heading: float, position_xy: Sequence[float], cfg: EnvConfig) -> float:
+    """The boundary guard of learned policies (docs/conventions.md, "Learned policies at run time"): ``heading`` if
+    its step stays in the area, else the closest heading (in steps of 5 deg, alternating sides) whose step does --
+    the same rule as infotaxis, which never considers a candidate outside the area."""
+    pos = np.asarray(position_xy, float)
+    for k in range(int(180 / GUARD_STEP_DEG) + 1):
+        for sign in ((1.0,) if k == 0 else (1.0, -1.0)):
+            h = heading + sign * math.radians(k * GUARD_STEP_DEG)
+            if inside_area(next_position(pos, h, cfg.step_m), cfg.area_m):
+                return float(math.atan2(math.sin(h), math.cos(h)))
+    return float(heading)  # boxed in (the area is smaller than a step): nothing stays inside
 
 
 def make_onnx_policy(cfg: EnvConfig, model_path: str | Path = "", **kwargs) -> OnnxPolicy:

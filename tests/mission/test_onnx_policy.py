@@ -173,3 +173,16 @@ def test_the_onnx_policy_never_imports_torch(tmp_path):
             "print('torch' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+def test_a_heading_that_would_leave_the_area_is_turned_to_the_closest_one_that_stays(tmp_path):
+    from fieldste.onnx_policy import keep_inside
+    # lab: 8 m x 8 m, 0.5 m steps; at (7.8, 4) heading east leaves, the closest inside heading is about +-65 deg
+    h = keep_inside(0.0, (7.8, 4.0), ENV)
+    assert 7.8 + 0.5 * math.cos(h) <= 8.0 and abs(abs(h) - math.acos(0.2 / 0.5)) < math.radians(5.0)
+    assert keep_inside(1.0, (4.0, 4.0), ENV) == pytest.approx(1.0)        # inside: unchanged
+    # and the policy applies it: a model that always says east, standing at the east wall
+    p = linear_model(tmp_path / "east.onnx", F, 2, np.zeros((F, 2)), np.array([1.0, 0.0]))
+    pol = OnnxPolicy(p, ENV)
+    h = pol.act(a_filter(), (7.9, 2.0))
+    assert pol.last_raw_heading == pytest.approx(0.0) and 7.9 + 0.5 * math.cos(h) <= 8.0
