@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Dict, Optional, Tuple
@@ -55,7 +56,7 @@ class ConversionConfig:
         if self.mode == "fixed":
             return self.factor_mg_m3_per_ppm
         t = self.temperature_c
-        if self.use_sensor_temperature and sample_temperature_c is not None:
+        if self.use_sensor_temperature and sample_temperature_c is not None and math.isfinite(sample_temperature_c):
             t = float(sample_temperature_c)
         return co2_mg_m3_per_ppm(t, self.pressure_hpa)
 
@@ -69,7 +70,7 @@ class SamplingConfig:
     samples_to_average: int = rng_field(1, lo=1, hi=1000, doc="readings averaged into one measurement")
     read_timeout_s: float = rng_field(10.0, lo=0.01, hi=3600.0, doc="per sensor read")
     background: str = _choice("settle", ("settle", "fixed"),
-                              doc="settle: mean of the readings during SETTLE; fixed: background_ppm")
+                              doc="settle: median of the readings during SETTLE; fixed: background_ppm")
     background_ppm: float = rng_field(420.0, lo=0.0, hi=40000.0, doc="used when background is fixed")
     background_min_samples: int = rng_field(1, lo=1, hi=100000, doc="SETTLE lasts until this many are read")
     tick_s: float = rng_field(0.1, lo=0.001, hi=10.0, doc="loop period of waits and failsafe checks")
@@ -160,15 +161,19 @@ class LimoConfig:
     baudrate: int = rng_field(460800, lo=1200, hi=4000000)
     #: open() waits this long for the first system-state frame
     open_timeout_s: float = rng_field(1.0, lo=0.01, hi=60.0)
-    #: a nonzero motion command is re-sent at this rate (the base's command watchdog)
-    stream_hz: float = rng_field(20.0, lo=10.0, hi=200.0)
+    #: a nonzero motion command is re-sent at this rate (the vendor asks for >= 50 Hz)
+    stream_hz: float = rng_field(50.0, lo=10.0, hi=200.0)
     #: no valid system state for this long: motion is refused
     status_timeout_s: float = rng_field(0.5, lo=0.01, hi=60.0)
 
 
 @dataclass(frozen=True)
 class SCD30Config:
-    #: serial port URL of the SCD30 (Modbus RTU, 19200 8N1)
+    """The SCD30: ``bus: modbus`` (``url`` a serial URL, e.g. /dev/scd30) or ``bus: i2c`` (``url`` the I2C bus
+    device, e.g. /dev/i2c-1; the SEN-15112 as shipped). ``response_timeout_s`` and ``retries`` are Modbus only."""
+
+    bus: str = _choice("modbus", ("modbus", "i2c"), doc="modbus: serial URL in url; i2c: /dev/i2c-N in url")
+    #: modbus: serial port URL of the SCD30 (Modbus RTU, 19200 8N1); i2c: the bus device, e.g. /dev/i2c-1
     url: Optional[str] = None
     #: the sensor's measurement interval
     interval_s: int = rng_field(2, lo=2, hi=1800)
@@ -205,7 +210,11 @@ class DriversConfig:
             if not self.limo.url:
                 raise ConfigError(f"{pre}limo.url: required for real drivers (e.g. /dev/ttyTHS1)")
             if not self.scd30.url:
-                raise ConfigError(f"{pre}scd30.url: required for real drivers (e.g. /dev/scd30)")
+                example = "/dev/i2c-1" if self.scd30.bus == "i2c" else "/dev/scd30"
+                raise ConfigError(f"{pre}scd30.url: required for real drivers (e.g. {example})")
+            if self.scd30.bus == "i2c" and "://" in self.scd30.url:
+                raise ConfigError(f"{pre}scd30.url: {self.scd30.url!r} is a serial URL, but bus is i2c: give the "
+                                  f"I2C bus device (e.g. /dev/i2c-1), or set bus: modbus")
             if self.pose is None:
                 raise ConfigError(f"{pre}pose: required for real drivers (the FAST-LIO2 Zenoh session)")
 

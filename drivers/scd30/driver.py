@@ -16,6 +16,15 @@ answer); after a bad reply the line is drained until it goes quiet. Only timeout
 extra attempts; every SCD30 request is idempotent); a CRC, frame or exception error is raised at once and the
 next call starts clean.
 
+First sample. The SCD30's first reading after a (re)start can be exactly 0 ppm (widely reported for its firmware),
+so the first sample that becomes ready after ``start_continuous()`` or ``soft_reset()`` (``open()`` calls the
+former) is read and dropped (``samples_discarded`` counts them), and an exact 0.0 ppm is an
+:class:`InvalidReadingError` whenever it comes. A NaN or out-of-range temperature or humidity leaves that field
+NaN and keeps the CO2 value.
+
+The port is opened with ``exclusive=True`` (an advisory ``flock`` on POSIX): a second process (``mission
+--check`` beside a running mission) gets a clear :class:`ConnectionLostError` instead of sharing the line.
+
 ``close()`` only closes the port: it does not stop continuous measurement. The SCD30 keeps the continuous-mode
 flag and interval in non-volatile memory and resumes measuring at the next boot anyway, so stopping would not
 leave it in a known state; the next ``open()`` (re)starts it with this driver's settings.
@@ -53,7 +62,59 @@ except ImportError:  # pragma: no cover - not POSIX
     _PORT_ERRORS = (serial.SerialException, OSError)
 
 
-class SCD30Sensor:
+class FreshReads:
+    """``GasSensor.read`` as both SCD30 transports implement it (Modbus here, I2C in
+    :mod:`drivers.scd30.i2c_driver`): a subclass provides ``_require_open``, ``data_ready``,
+    ``_drop_measurement``, ``read_measurement``, ``_clock``, ``poll_s`` and ``url``, and calls
+    ``_started()`` after every start or reset command."""
+
+    _clock: Clock
+    poll_s: float
+    url: str
+    _discard_next: bool = False
+    samples_discarded: int = 0
+
+    def _require_open(self) -> object: ...
+    def data_ready(self) -> bool: ...
+    def _drop_measurement(self) -> None: ...
+    def read_measurement(self) -> GasSample: ...
+
+    def _started(self) -> None:
+        self._discard_next = True
+
+    def read(self, timeout_s: float) -> GasSample:
+        """The first sample measured after this call began, waiting up to ``timeout_s`` on the clock.
+
+        A sample already pending when the call starts was measured before it and is read and discarded (this
+        clears data-ready), and so is the first sample after a (re)start (module docstring). Raises
+        :class:`DeviceTimeoutError` if no new sample comes in time, :class:`InvalidReadingError` for a NaN,
+        out-of-range or exactly-zero CO2 value, or the link error of a failed request.
+        """
+        if not (isinstance(timeout_s, (int, float)) and math.isfinite(timeout_s) and timeout_s >= 0):
+            raise ValueError(f"timeout_s must be a finite number >= 0, got {timeout_s!r}")
+        self._require_open()
+        deadline = self._clock.now() + timeout_s
+        if self.data_ready():
+            self._drop_measurement()                     # stale: measured before the call
+            if self._discard_next:                       # it was also the first sample after a start
+                self._discard_next = False
+                self.samples_discarded += 1
+        while True:
+            if self.data_ready():
+                if not self._discard_next:
+                    return self.read_measurement()
+                self._drop_measurement()                 # the first after a start (maybe 0 ppm)
+                self._discard_next = False
+                self.samples_discarded += 1
+                continue
+            remaining = deadline - self._clock.now()
+            if remaining <= _CLOCK_EPS_S:   # a clock may not advance by less (SimClock: 1e-12 s)
+                raise DeviceTimeoutError(f"no new measurement within {timeout_s:g} s (data-ready stayed 0)",
+                                         port=self.url)
+            self._clock.sleep(min(self.poll_s, remaining))
+
+
+class SCD30Sensor(FreshReads):
     """Sensirion SCD30 (SparkFun SEN-15112, SEL pulled high) on a serial URL (device path, pty, ``socket://``).
 
     Construction does no I/O. ``open()`` opens the port, waits up to ``open_timeout_s`` for the firmware
@@ -90,6 +151,8 @@ class SCD30Sensor:
         self._slice_s = min(0.02, self.response_timeout_s)
         self._ser: Optional[serial.SerialBase] = None
         self._lock = threading.RLock()
+        self._discard_next = False
+        self.samples_discarded = 0
 
     # ------------------------------------------------------------------------------------------- lifecycle
 
@@ -101,9 +164,11 @@ class SCD30Sensor:
             ser = serial.serial_for_url(self.url, baudrate=p.BAUDRATE, bytesize=serial.EIGHTBITS,
                                         parity=serial.PARITY_NONE, stopbits=serial.STOPBITS_ONE,
                                         timeout=self._slice_s,
-                                        write_timeout=max(1.0, self.response_timeout_s))
+                                        write_timeout=max(1.0, self.response_timeout_s), exclusive=True)
         except (serial.SerialException, OSError, ValueError) as exc:
-            raise ConnectionLostError(f"cannot open port: {exc}", port=self.url) from exc
+            hint = (" (another process holds it: is a mission already running?)"
+                    if "lock" in str(exc).lower() else "")
+            raise ConnectionLostError(f"cannot open port: {exc}{hint}", port=self.url) from exc
         self._ser = ser
         try:
             self._wait_for_firmware()
@@ -137,28 +202,6 @@ class SCD30Sensor:
 
     # ------------------------------------------------------------------------------------------- GasSensor
 
-    def read(self, timeout_s: float) -> GasSample:
-        """The first sample measured after this call began, waiting up to ``timeout_s`` on the clock.
-
-        A sample already pending when the call starts was measured before it and is read and discarded (this
-        clears data-ready). Raises :class:`DeviceTimeoutError` if no new sample comes in time,
-        :class:`InvalidReadingError` for a NaN/out-of-range value, or the link error of a failed request.
-        """
-        if not (isinstance(timeout_s, (int, float)) and math.isfinite(timeout_s) and timeout_s >= 0):
-            raise ValueError(f"timeout_s must be a finite number >= 0, got {timeout_s!r}")
-        self._require_open()
-        deadline = self._clock.now() + timeout_s
-        if self.data_ready():
-            self._read_bytes(p.REG_READ_MEASUREMENT, p.MEASUREMENT_REGISTERS)  # stale: discard
-        while True:
-            if self.data_ready():
-                return self.read_measurement()
-            remaining = deadline - self._clock.now()
-            if remaining <= _CLOCK_EPS_S:   # a clock may not advance by less (SimClock: 1e-12 s)
-                raise DeviceTimeoutError(f"no new measurement within {timeout_s:g} s (data-ready stayed 0)",
-                                         port=self.url)
-            self._clock.sleep(min(self.poll_s, remaining))
-
     # ------------------------------------------------------------------------------------------- commands
 
     def firmware_version(self) -> Tuple[int, int]:
@@ -177,6 +220,7 @@ class SCD30Sensor:
         """Start (or re-parameterise) continuous measurement; ``pressure_mbar`` 700-1400, or 0 for none."""
         _check_pressure(pressure_mbar)
         self._write_register(p.REG_START_CONTINUOUS, pressure_mbar)
+        self._started()
 
     def stop_continuous(self) -> None:
         self._write_register(p.REG_STOP_CONTINUOUS, 1)
@@ -185,19 +229,22 @@ class SCD30Sensor:
         """Register 0x0027: a measurement is waiting to be read."""
         return self._read_word(p.REG_DATA_READY) == 1
 
+    def _drop_measurement(self) -> None:
+        self._read_bytes(p.REG_READ_MEASUREMENT, p.MEASUREMENT_REGISTERS)
+
     def read_measurement(self) -> GasSample:
         """Read registers 0x0028-0x002D now (whether or not data-ready is set; it clears data-ready).
         Raises :class:`InvalidReadingError` with the value and the raw bytes for an invalid reading."""
         raw = self._read_bytes(p.REG_READ_MEASUREMENT, p.MEASUREMENT_REGISTERS)
         co2, t, rh = p.decode_measurement(raw)
-        p.check_measurement(co2, t, rh, raw, port=self.url)
-        return GasSample(stamp_s=self._clock.now(), co2_ppm=float(co2), temperature_c=float(t),
-                         humidity_rh=float(rh))
+        t, rh = p.check_measurement(co2, t, rh, raw, port=self.url)
+        return GasSample(stamp_s=self._clock.now(), co2_ppm=float(co2), temperature_c=t, humidity_rh=rh)
 
     def soft_reset(self) -> None:
         """Reboot the sensor, wait ``boot_s`` on the clock, then up to ``open_timeout_s`` for it to answer.
         Its NVM settings (interval, continuous mode, ASC, offsets) survive."""
         self._write_register(p.REG_SOFT_RESET, 1)
+        self._started()
         self._clock.sleep(self.boot_s)
         self._wait_for_firmware()
 
