@@ -148,9 +148,10 @@ def _stop_on_sigterm():
 
 def _mission_run(args: argparse.Namespace) -> int:
     from drivers.errors import DriverError
+    from mission.check import check_drivers
     from mission.config import default_mission_config, load_mission_config
     from mission.demo import ProgressPrinter
-    from mission.runner import check_drivers, run_mission
+    from mission.launch import run_mission
     cfg = load_mission_config(args.config) if args.config else default_mission_config()
     if args.check:
         print(f"config ok: {args.config or '(embedded default)'}: env {cfg.env}, drivers {cfg.drivers.kind}, "

@@ -26,7 +26,8 @@ from fieldste.config import to_dict
 from mission.config import MissionConfig, default_mission_config, load_mission_config, mission_config_from_dict
 from mission.log import LOG_NAME, MissionLog, read_log
 from mission.plot import mission_picture, write_png
-from mission.runner import MissionResult, MissionRunner, build_rig, make_mission_policy
+from mission.rig import build_rig
+from mission.runner import MissionResult, MissionRunner, make_mission_policy
 
 SUMMARY_KEYS = ("success", "estimate_xyq", "error_m", "steps", "travel_m", "decision_ms_median")
 HIL_MAX_STEPS = 25

@@ -7,9 +7,8 @@ session), lets the :class:`~mission.failsafe.FailsafeArbiter` rank the condition
 reading, update the filter, decide and move, stop, disarm, finish). Everything measured goes to the log as it
 happens.
 
-A :class:`Rig` is the set of drivers a mission runs on: ``sim`` (simulated drivers on a plume world, simulated
-clock), ``hil`` (the real Limo, SCD30 and Zenoh pose drivers against their emulators on ptys and Zenoh on
-127.0.0.1, in real time) or ``real``.
+The drivers come as a :class:`mission.rig.Rig` (``sim``, ``hil`` or ``real``); start-up (policy, telemetry, the
+log, resume) is :mod:`mission.launch`; the driver probe of ``--check`` is :mod:`mission.check`.
 
 Resume (:meth:`MissionRunner.resume_point`): the filter is rebuilt by replaying the logged measurements with the
 logged seed, the step count, travel and background are restored, and the mission continues with SENSE where the
@@ -23,24 +22,24 @@ import math
 import platform
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Callable, Dict, List, Optional, Tuple
 
 import numpy as np
 
 from drivers.errors import DriverError
-from drivers.interfaces import Clock, GasSample, GasSensor, MonotonicClock, PoseSource, RobotBase
+from drivers.interfaces import GasSample
 from drivers.motion import move_step
 from fieldste.config import EnvConfig, to_dict
 from fieldste.episode import outcome
 from fieldste.filter import ParticleFilter
 from fieldste.policies import Policy, make_policy
-from fieldste.scenarios import Scenario, generate_scenarios, read_scenarios
 from mission.config import MissionConfig
 from mission.failsafe import FailsafeArbiter, FailsafeInputs, Severity, Thresholds, Verdict, safe_heading
 from mission.log import LOG_FORMAT, LogContents, MissionLog, file_sha256, software_version
 from mission.phases import Action, Inputs, MissionState, Phase, Timing, find_transition, step
 from mission.replay import filter_from_log, filter_seed, make_filter
+from mission.rig import Rig, known_plume
 
 POSE_LOG_EVERY_S = 10.0
 POSE_LOG_MOVED_M = 0.05
@@ -51,202 +50,7 @@ class SimulatedCrash(RuntimeError):
     """Raised by ``crash_after_steps``: the process 'dies' after that many moves (tests of resume)."""
 
 
-# ------------------------------------------------------------------------------------------------ the rig
-
-
-@dataclass
-class Rig:
-    """The drivers of one mission, what they run on, and the simulated truth (sim/hil)."""
-
-    kind: str
-    clock: Clock
-    base: RobotBase
-    gas: GasSensor
-    pose: PoseSource
-    identities: Dict[str, str]
-    scenario: Optional[Scenario] = None
-    world: Any = None
-    session_alive: Callable[[], bool] = lambda: True
-    emulators: List[Any] = field(default_factory=list)   # started; stopped by close() (kept for inspection)
-    _open: bool = False
-    _emulators_stopped: bool = False
-
-    def open(self, arm: bool = True) -> None:
-        """Open the pose source, the sensor and the base (in that order) and arm the base."""
-        try:
-            self.pose.open()
-            self.gas.open()
-            self.base.open()
-            if arm:
-                self.base.arm()
-        except BaseException:
-            self.close()
-            raise
-        self._open = True
-
-    def close(self) -> None:
-        """Close the drivers (the base stops first), then stop the emulators. Idempotent."""
-        for drv in (self.base, self.gas, self.pose):
-            try:
-                drv.close()
-            except Exception:  # best effort: closing must reach the emulators
-                pass
-        if not self._emulators_stopped:
-            self._emulators_stopped = True
-            for em in reversed(self.emulators):
-                try:
-                    em.stop()
-                except Exception:
-                    pass
-        self._open = False
-
-    def __enter__(self) -> Rig:
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
-
-
-def scenario_for(cfg: MissionConfig, env: EnvConfig) -> Scenario:
-    """The simulated scenario: from ``drivers.sim.scenario_file`` or drawn from the env config with the seed."""
-    sc = cfg.drivers.sim
-    if sc.scenario_file:
-        scs = read_scenarios(sc.scenario_file)
-        if sc.scenario_index >= len(scs):
-            raise ValueError(f"drivers.sim.scenario_index {sc.scenario_index}: {sc.scenario_file} holds "
-                             f"{len(scs)} scenarios")
-        scenario = scs[sc.scenario_index]
-    else:
-        scenario = generate_scenarios(env, sc.scenario_index + 1, cfg.seed)[sc.scenario_index]
-    scenario.check_inside(env)
-    return scenario
-
-
-def known_plume(cfg: MissionConfig, scenario: Optional[Scenario]) -> Dict[str, float]:
-    """The plume parameters the filter assumes: the simulated scenario's, or the configured ones (real)."""
-    if cfg.drivers.kind in ("sim", "hil") and scenario is not None:
-        return {"tau_s": scenario.tau_s, "D_m2_s": scenario.D_m2_s, "V_m_s": scenario.V_m_s,
-                "chi_deg": scenario.chi_deg}
-    if cfg.plume is None:
-        raise ValueError("plume: the mission needs the plume parameters (tau_s, D_m2_s, V_m_s, chi_deg)")
-    return dataclasses.asdict(cfg.plume)
-
-
-def build_rig(cfg: MissionConfig, env: EnvConfig, start_pose: Optional[Tuple[float, float, float]] = None,
-              start_s: float = 0.0) -> Rig:
-    """The drivers for ``cfg.drivers.kind`` (nothing is opened; hil emulators are started). ``start_pose`` and
-    ``start_s`` place the simulated robot and clock where a resumed mission left off."""
-    kind = cfg.drivers.kind
-    if kind == "sim":
-        return _sim_rig(cfg, env, start_pose, start_s)
-    if kind == "hil":
-        return _hil_rig(cfg, env, start_pose)
-    return _real_rig(cfg)
-
-
-def _world(cfg: MissionConfig, env: EnvConfig, start_pose):
-    from sim.world import PlumeWorld
-    scenario = scenario_for(cfg, env)
-    s = cfg.drivers.sim
-    world = PlumeWorld(scenario, background_ppm=s.background_ppm, temperature_c=s.temperature_c)
-    if start_pose is not None:
-        world.robot.set(*start_pose)
-    return scenario, world
-
-
-def _sim_rig(cfg: MissionConfig, env: EnvConfig, start_pose, start_s: float = 0.0) -> Rig:
-    from sim.clock import SimClock
-    from sim.sim_drivers import SimBase, SimGasSensor, SimPoseSource
-    scenario, world = _world(cfg, env, start_pose)
-    s = cfg.drivers.sim
-    clock = SimClock(start_s=start_s, max_dt_s=0.05)
-    base = SimBase(world, clock, max_linear_mps=s.max_linear_mps, max_angular_radps=s.max_angular_radps)
-    gas = SimGasSensor(world, clock, env.sensor.sigma_env, env.sensor.beta,
-                       rng=np.random.default_rng([cfg.seed, 2, 0 if start_pose is None else 1]),
-                       clip_at_zero=False, interval_s=s.gas_interval_s, tau63_s=s.gas_tau63_s)
-    pose = SimPoseSource(world, clock, noise_std_m=s.pose_noise_std_m, rate_hz=s.pose_rate_hz,
-                         stale_after_s=cfg.failsafe.pose_max_age_s,
-                         rng=np.random.default_rng([cfg.seed, 3]))
-    ident = {"base": "sim.sim_drivers.SimBase", "gas": f"sim.sim_drivers.SimGasSensor interval {s.gas_interval_s} s",
-             "pose": f"sim.sim_drivers.SimPoseSource {s.pose_rate_hz} Hz", "clock": "sim.clock.SimClock"}
-    return Rig("sim", clock, base, gas, pose, ident, scenario, world)
-
-
-def _hil_rig(cfg: MissionConfig, env: EnvConfig, start_pose) -> Rig:
-    from drivers.limo.driver import LimoBase
-    from drivers.scd30.driver import SCD30Sensor
-    from drivers.zenoh_pose import ZenohPoseSource
-    from drivers.zenoh_session import free_tcp_port, loopback_pair
-    from sim.limo_emulator import LimoEmulator
-    from sim.pose_publisher import PosePublisher
-    from sim.scd30_emulator import SCD30Emulator, plume_co2_source
-    scenario, world = _world(cfg, env, start_pose)
-    h, d = cfg.drivers.hil, cfg.drivers
-    clock = MonotonicClock()
-    emulators: List[Any] = []
-    try:
-        limo = LimoEmulator(world.robot, rate_hz=h.limo_rate_hz)
-        limo_port = limo.start()
-        emulators.append(limo)
-        source = plume_co2_source(world, env.sensor.sigma_env, env.sensor.beta,
-                                  np.random.default_rng([cfg.seed, 2]), clip_at_zero=False)
-        scd = SCD30Emulator(source, rng=np.random.default_rng([cfg.seed, 4]), tau63_s=h.scd30_tau63_s,
-                            repeatability_ppm=h.scd30_repeatability_ppm, temperature_c=cfg.drivers.sim.temperature_c,
-                            interval_s=h.scd30_interval_s, speedup=h.scd30_speedup, boot_time_s=h.scd30_boot_s)
-        scd_port = scd.start()
-        emulators.append(scd)
-        port = h.zenoh_port or free_tcp_port()
-        pub_cfg, sub_cfg = loopback_pair(port)
-        pub = PosePublisher(pub_cfg, world.robot, key="Odometry", rate_hz=h.pose_rate_hz)
-        pub.start()
-        emulators.append(pub)
-    except BaseException:
-        for em in reversed(emulators):
-            em.stop()
-        raise
-    base = LimoBase(limo_port, baudrate=d.limo.baudrate, clock=clock, open_timeout_s=d.limo.open_timeout_s,
-                    stream_hz=d.limo.stream_hz, status_timeout_s=d.limo.status_timeout_s)
-    gas = SCD30Sensor(scd_port, clock=clock, interval_s=h.scd30_interval_s, pressure_mbar=d.scd30.pressure_mbar,
-                      response_timeout_s=d.scd30.response_timeout_s, open_timeout_s=d.scd30.open_timeout_s,
-                      retries=d.scd30.retries, poll_s=d.scd30.poll_s, boot_s=min(d.scd30.open_timeout_s, 2.0))
-    pose = ZenohPoseSource(sub_cfg, key="Odometry", clock=clock, open_timeout_s=5.0,
-                           stale_after_s=cfg.failsafe.pose_max_age_s)
-    ident = {"base": f"drivers.limo.LimoBase on emulator pty {limo_port}",
-             "gas": f"drivers.scd30.SCD30Sensor on emulator pty {scd_port} (tau63 {h.scd30_tau63_s} s, "
-                    f"interval {h.scd30_interval_s} s / speedup {h.scd30_speedup})",
-             "pose": f"drivers.zenoh_pose.ZenohPoseSource Odometry via {sub_cfg.describe()}",
-             "clock": "MonotonicClock"}
-    return Rig("hil", clock, base, gas, pose, ident, scenario, world, session_alive=_alive_fn(pose),
-               emulators=emulators)
-
-
-def _alive_fn(pose) -> Callable[[], bool]:
-    def alive() -> bool:
-        try:
-            return bool(pose.publisher_alive())
-        except DriverError:
-            return False
-    return alive
-
-
-def _real_rig(cfg: MissionConfig) -> Rig:
-    from drivers.limo.driver import LimoBase
-    from drivers.scd30.driver import SCD30Sensor
-    from drivers.zenoh_pose import ZenohPoseSource
-    d = cfg.drivers
-    clock = MonotonicClock()
-    assert d.limo.url and d.scd30.url and d.pose is not None   # validated by the config
-    base = LimoBase(d.limo.url, baudrate=d.limo.baudrate, clock=clock, open_timeout_s=d.limo.open_timeout_s,
-                    stream_hz=d.limo.stream_hz, status_timeout_s=d.limo.status_timeout_s)
-    gas = SCD30Sensor(d.scd30.url, clock=clock, interval_s=d.scd30.interval_s, pressure_mbar=d.scd30.pressure_mbar,
-                      response_timeout_s=d.scd30.response_timeout_s, open_timeout_s=d.scd30.open_timeout_s,
-                      retries=d.scd30.retries, poll_s=d.scd30.poll_s)
-    pose = ZenohPoseSource.from_config(d.pose, clock=clock)
-    ident = {"base": f"drivers.limo.LimoBase {d.limo.url} @ {d.limo.baudrate}",
-             "gas": f"drivers.scd30.SCD30Sensor {d.scd30.url}",
-             "pose": f"drivers.zenoh_pose.ZenohPoseSource {d.pose.key} via {d.pose.session.describe()}",
-             "clock": "MonotonicClock"}
-    return Rig("real", clock, base, gas, pose, ident, session_alive=_alive_fn(pose))
+# ------------------------------------------------------------------------------------------------ the policy
 
 
 def make_mission_policy(cfg: MissionConfig, env: EnvConfig) -> Tuple[Policy, Dict[str, Any]]:
@@ -259,6 +63,7 @@ def make_mission_policy(cfg: MissionConfig, env: EnvConfig) -> Tuple[Policy, Dic
                      "output": pol.output_kind}
     pol = make_policy(pc.name, env, n_headings=pc.n_headings)
     return pol, {"name": pc.name, "n_headings": pc.n_headings, "model_path": None, "model_sha256": None}
+
 
 
 # ------------------------------------------------------------------------------------------------ results
@@ -799,122 +604,3 @@ class MissionRunner:
         for c in cmds:
             self.command(c)
 
-
-# ------------------------------------------------------------------------------------------------ CLI entry points
-
-
-@dataclass(frozen=True)
-class ProbeResult:
-    driver: str
-    ok: bool
-    detail: str
-
-
-def check_drivers(cfg: MissionConfig) -> List[ProbeResult]:
-    """``fieldste mission --check``: open each driver, read one sample, close; the base is never armed or moved.
-    The policy is loaded too (an ONNX model is checked)."""
-    env = cfg.env_config()
-    out: List[ProbeResult] = []
-    try:
-        pol, info = make_mission_policy(cfg, env)
-        out.append(ProbeResult("policy", True, f"{info['name']}" + (f" sha256 {info['model_sha256'][:12]}"
-                                                                     if info.get("model_sha256") else "")))
-    except ValueError as exc:
-        out.append(ProbeResult("policy", False, str(exc)))
-    rig = build_rig(cfg, env)
-    try:
-        for name, drv, probe in (("pose", rig.pose, _probe_pose), ("gas", rig.gas, _probe_gas),
-                                 ("base", rig.base, _probe_base)):
-            try:
-                drv.open()
-                detail = probe(drv, cfg)
-                out.append(ProbeResult(name, True, f"{rig.identities.get(name, '')}: {detail}"))
-            except (DriverError, OSError) as exc:
-                out.append(ProbeResult(name, False, f"{rig.identities.get(name, '')}: {type(exc).__name__}: {exc}"))
-            finally:
-                try:
-                    drv.close()
-                except Exception:
-                    pass
-    finally:
-        rig.close()
-    return out
-
-
-def _probe_pose(pose, cfg: MissionConfig) -> str:
-    p = pose.latest()
-    return f"pose ({p.x_m:.2f}, {p.y_m:.2f}, yaw {math.degrees(p.yaw_rad):.0f} deg), age {pose.age_s():.2f} s"
-
-
-def _probe_gas(gas, cfg: MissionConfig) -> str:
-    s = gas.read(cfg.sampling.read_timeout_s)
-    return f"CO2 {s.co2_ppm:.1f} ppm, {s.temperature_c:.1f} C, {s.humidity_rh:.0f} %RH"
-
-
-def _probe_base(base, cfg: MissionConfig) -> str:
-    st = base.status()
-    return (f"battery {st.battery_v:.2f} V, estop {st.estop}, faults {list(st.faults) or 'none'}, "
-            f"armed {st.armed}")
-
-
-def open_telemetry(cfg: MissionConfig, clock: Clock):
-    """The mission's :class:`mission.telemetry.Telemetry`, or None when disabled."""
-    tc = cfg.telemetry
-    if not tc.enabled:
-        return None
-    from mission.telemetry import Telemetry
-    return Telemetry(tc.session, cfg.robot_id, commands_enabled=tc.remote_commands, command_key=tc.command_key,
-                     clock=clock, acl_file=tc.acl_file)
-
-
-def science_from_header(cfg: MissionConfig, header: Dict[str, Any]) -> MissionConfig:
-    """``cfg`` with what decides the estimate taken from a log header (env, seed, policy, plume, conversion,
-    sampling, step limit), so a resumed mission continues the same search; drivers, telemetry and log may
-    differ (a renamed port after a reboot)."""
-    from mission.config import mission_config_from_dict
-    logged = mission_config_from_dict(header["config"])
-    return dataclasses.replace(cfg, env=logged.env, seed=logged.seed, policy=logged.policy, plume=logged.plume,
-                               conversion=logged.conversion, sampling=logged.sampling,
-                               max_steps=logged.max_steps)
-
-
-def run_mission(cfg: MissionConfig, out_dir: Optional[str] = None, resume_log: Optional[str] = None,
-                progress: Optional[Callable[[str, Dict[str, Any]], None]] = None,
-                crash_after_steps: Optional[int] = None) -> MissionResult:
-    """``fieldste mission``: a new mission in a fresh run folder, or ``resume_log`` continued in place."""
-    import json
-    from pathlib import Path
-
-    from fieldste.config import EnvConfig, from_dict
-    from mission.log import LOG_NAME, read_log
-    if resume_log is not None:
-        contents = read_log(resume_log)
-        if contents.finished:
-            raise ValueError(f"{resume_log}: the mission already finished (it has a result record)")
-        cfg = science_from_header(cfg, contents.header)
-        env = from_dict(EnvConfig, contents.header["env"])
-        rp = MissionRunner.resume_point(contents)
-        policy, info = make_mission_policy(cfg, env)      # a bad model fails here, before any driver opens
-        rig = build_rig(cfg, env, start_pose=rp.last_pose if cfg.drivers.kind != "real" else None,
-                        start_s=float(contents.records[-1]["t_s"]))
-        log_path = Path(resume_log)
-    else:
-        env = cfg.env_config()
-        rp = None
-        policy, info = make_mission_policy(cfg, env)
-        rig = build_rig(cfg, env)
-        folder = Path(out_dir) if out_dir else Path(cfg.log.dir) / f"{cfg.robot_id}-{time.strftime('%Y%m%d-%H%M%S')}"
-        log_path = folder / LOG_NAME
-    tel = None
-    try:
-        tel = open_telemetry(cfg, rig.clock)
-        with MissionLog(log_path, fsync=cfg.log.fsync, append=resume_log is not None) as log:
-            runner = MissionRunner(cfg, rig, log, env=env, policy=policy, policy_info=info, telemetry=tel,
-                                   progress=progress, resume=rp, crash_after_steps=crash_after_steps)
-            result = runner.run()
-    finally:
-        rig.close()
-        if tel is not None:
-            tel.close()
-    (log_path.parent / "summary.json").write_text(json.dumps(result.summary(), indent=1) + "\n")
-    return result

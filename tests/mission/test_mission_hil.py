@@ -14,7 +14,8 @@ from mission.config import MissionConfig, default_mission_config
 from mission.demo import hil_config, override
 from mission.log import LOG_NAME, MissionLog, read_log
 from mission.replay import replay
-from mission.runner import MissionRunner, build_rig
+from mission.rig import build_rig
+from mission.runner import MissionRunner
 
 FAST = {"drivers": {"hil": {"scd30_speedup": 4.0, "scd30_tau63_s": 0.1}},
         "sampling": {"settle_s": 2.0, "recovery_s": 0.3, "read_timeout_s": 3.0}}

@@ -12,9 +12,11 @@ import pytest
 
 from mission.config import MissionConfig, default_mission_config
 from mission.demo import override
+from mission.launch import run_mission
 from mission.log import LOG_NAME, MissionLog, read_log
 from mission.replay import replay
-from mission.runner import MissionRunner, SimulatedCrash, build_rig, run_mission
+from mission.rig import build_rig
+from mission.runner import MissionRunner, SimulatedCrash
 
 
 def cfg_for(seed: int = 0, **changes: Any) -> MissionConfig:

@@ -9,7 +9,8 @@ from mission.config import default_mission_config
 from mission.demo import override
 from mission.log import LOG_NAME, MissionLog, read_log
 from mission.monitor import Monitor
-from mission.runner import MissionRunner, build_rig
+from mission.rig import build_rig
+from mission.runner import MissionRunner
 from mission.telemetry import Telemetry, encode_command
 
 

@@ -125,8 +125,8 @@ def test_a_model_with_another_input_name_or_output_shape_is_refused(tmp_path):
 def test_a_mission_with_an_onnx_policy_runs_and_logs_the_model_hash(tmp_path):
     from mission.config import default_mission_config
     from mission.demo import override
+    from mission.launch import run_mission
     from mission.log import read_log
-    from mission.runner import run_mission
     p = linear_model(tmp_path / "east.onnx", F, 2, np.zeros((F, 2)), np.array([1.0, 0.2]))
     cfg = override(default_mission_config(), {"policy": {"onnx": str(p)}, "max_steps": 3})
     result = run_mission(cfg, out_dir=str(tmp_path / "run"))
@@ -139,7 +139,7 @@ def test_a_mission_with_an_onnx_policy_runs_and_logs_the_model_hash(tmp_path):
 def test_a_mission_with_a_broken_model_fails_before_the_drivers_open(tmp_path):
     from mission.config import default_mission_config
     from mission.demo import override
-    from mission.runner import run_mission
+    from mission.launch import run_mission
     bad = tmp_path / "broken.onnx"
     bad.write_bytes(b"garbage")
     cfg = override(default_mission_config(), {"policy": {"onnx": str(bad)}})
@@ -151,7 +151,7 @@ def test_a_mission_with_a_broken_model_fails_before_the_drivers_open(tmp_path):
 def test_the_onnx_policy_never_imports_torch(tmp_path):
     p = linear_model(tmp_path / "vec.onnx", F, 2, np.zeros((F, 2)), np.array([0.0, 1.0]))
     code = ("import sys; from fieldste.config import load_env_config; from fieldste.onnx_policy import OnnxPolicy;"
-            f"OnnxPolicy({str(p)!r}, load_env_config('lab')); import mission.runner, mission.demo;"
+            f"OnnxPolicy({str(p)!r}, load_env_config('lab')); import mission.runner, mission.launch, mission.check, mission.demo;"
             "print('torch' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
