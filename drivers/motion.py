@@ -20,7 +20,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
-from typing import Optional, Tuple
+from typing import Callable, Optional, Tuple
 
 from drivers.errors import DeviceReportedError, DeviceTimeoutError, DriverError
 from drivers.interfaces import Clock, MoveResult, Pose2D, PoseSource, RobotBase
@@ -91,8 +91,9 @@ class _Move:
     """State of one move; ``run()`` returns the reason it ended."""
 
     def __init__(self, base: RobotBase, pose: PoseSource, heading_rad: float, distance_m: float, clock: Clock,
-                 limits: MoveLimits):
+                 limits: MoveLimits, check: Optional[Callable[[], Optional[str]]] = None):
         self.base, self.pose, self.clock, self.lim = base, pose, clock, limits
+        self.check = check
         self.heading = wrap_angle(heading_rad)
         self.distance = distance_m
         self.ux, self.uy = math.cos(self.heading), math.sin(self.heading)
@@ -112,6 +113,10 @@ class _Move:
             now = self.clock.now()
             if now - self.t0 > lim.timeout_s:
                 return "timeout"
+            if self.check is not None:
+                stop_reason = self.check()
+                if stop_reason is not None:
+                    return stop_reason
             reason = self._status_reason()
             if reason is not None:
                 return reason
@@ -165,16 +170,19 @@ class _Move:
 
 
 def move_step(base: RobotBase, pose: PoseSource, heading_rad: float, distance_m: float, clock: Clock,
-              limits: Optional[MoveLimits] = None) -> MoveResult:
+              limits: Optional[MoveLimits] = None,
+              check: Optional[Callable[[], Optional[str]]] = None) -> MoveResult:
     """Turn to ``heading_rad`` (absolute, search-area frame) and drive ``distance_m`` >= 0 along it.
 
-    ``reason`` is one of "arrived", "timeout", "pose_stale", "no_progress", "estop", "fault". The base must be
-    open and armed; it is stopped on every exit."""
+    ``reason`` is one of "arrived", "timeout", "pose_stale", "no_progress", "estop", "fault", or what ``check``
+    returned: ``check()`` is called every control tick (before the next command) and a non-None answer ends the
+    move there (the caller's failsafes and operator commands reach a running move within one tick). The base
+    must be open and armed; it is stopped on every exit."""
     lim = limits if limits is not None else MoveLimits()
     if not (math.isfinite(heading_rad) and math.isfinite(distance_m)) or distance_m < 0:
         raise ValueError(f"need a finite heading and a finite distance >= 0, "
                          f"got {heading_rad!r}, {distance_m!r}")
-    move = _Move(base, pose, heading_rad, distance_m, clock, lim)
+    move = _Move(base, pose, heading_rad, distance_m, clock, lim, check)
     try:
         reason = move.run()
     except BaseException:

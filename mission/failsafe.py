@@ -23,7 +23,7 @@ import dataclasses
 import math
 from dataclasses import dataclass
 from enum import IntEnum
-from typing import Dict, List, Optional, Sequence, Tuple
+from typing import Callable, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -48,10 +48,6 @@ FAULT_SEVERITY: Dict[str, Severity] = {
     "vehicle_exception": Severity.STOP,
 }
 
-CONDITIONS = ("estop", "base_fault", "base_timeout", "pose_stale", "pose_jump", "outside_area", "sensor_errors",
-              "session_lost", "step_limit", "no_safe_heading", "operator_pause", "hold_timeout")
-
-
 @dataclass(frozen=True)
 class Thresholds:
     """The numbers the conditions use (from :class:`mission.config.FailsafeConfig` and the env config)."""
@@ -61,7 +57,12 @@ class Thresholds:
     pose_max_age_s: float = 1.0
     pose_lost_s: float = 10.0
     pose_jump_m: float = 0.5
+    pose_jump_stop_s: float = 5.0
     max_speed_mps: float = 1.5
+    odom_speed_slack_mps: float = 0.2
+    pose_frozen_m: float = 0.3
+    pose_frozen_rad: float = 0.6
+    pose_frozen_ratio: float = 0.3
     sensor_errors_warn: int = 1
     sensor_errors_hold: int = 3
     sensor_errors_stop: int = 10
@@ -83,6 +84,11 @@ class FailsafeInputs:
 
     pose_age_s: float = 0.0
     pose_xy_m: Optional[Tuple[float, float]] = None
+    pose_yaw_rad: Optional[float] = None
+    pose_stamp_s: Optional[float] = None       # None: every observation counts as a new pose
+    odom_linear_mps: Optional[float] = None    # the base's own (wheel) odometry; None when unknown
+    odom_angular_radps: Optional[float] = None
+    pose_source_fault: str = ""                # the pose source reports a fault (a second publisher): STOP
     sensor_errors: int = 0                     # consecutive failed reads
     base_status_age_s: float = 0.0             # inf when status() failed
     base_estop: bool = False
@@ -145,73 +151,303 @@ def _outside_by(xy: Tuple[float, float], area_m: Tuple[float, float]) -> float:
     return math.hypot(dx, dy)
 
 
+def _wrap(a: float) -> float:
+    return math.atan2(math.sin(a), math.cos(a))
+
+
+Raw = Tuple[Severity, str]
+STUCK_EPS_M = 1e-3       # a pose that moved less than this (and turned less than STUCK_EPS_RAD) did not change
+STUCK_EPS_RAD = 1e-3
+CLEAR: Raw = (Severity.NONE, "")
+
+
+class PoseTrack:
+    """The pose checked against the base's wheel odometry, at the pose rate (every new pose stamp).
+
+    - **Jump**: consecutive poses may differ by what the wheels allow over their interval,
+      ``(|v_odom| + odom_speed_slack_mps) x dt`` (``max_speed_mps`` x dt without odometry, and never more),
+      plus ``pose_jump_m``. A larger step opens a jump: the last consistent pose becomes the reference and is
+      carried on by dead reckoning on the wheel odometry; the jump is HOLD until a pose lies within
+      ``pose_jump_m`` of that reference again, and STOP once it has not for ``pose_jump_stop_s`` (the offset
+      persists: a relocalised or spoofed pose).
+    - **Frozen**: a pose value that has not changed (by 1 mm / 1 mrad) while the wheels travelled
+      ``pose_frozen_m`` or turned ``pose_frozen_rad``; and over each window in which the wheels travelled
+      ``pose_frozen_m`` (or turned ``pose_frozen_rad``), the pose must have moved (turned) at least
+      ``pose_frozen_ratio`` of it; otherwise the pose is frozen (a LIO that publishes fresh stamps with a stuck
+      value, or wheels spinning in place): STOP, until the pose moves again.
+    """
+
+    def __init__(self) -> None:
+        self.t: Optional[float] = None
+        self.v = 0.0
+        self.w = 0.0
+        self.odom_known = False
+        self.stamp: Optional[float] = None
+        self.last: Optional[Tuple[float, float, float]] = None    # last consistent pose (x, y, yaw)
+        self.ref: Optional[List[float]] = None                    # dead-reckoned reference during a jump
+        self.jump_since: Optional[float] = None
+        self.jump_detail = ""
+        self.win: Optional[Tuple[float, float, float]] = None     # pose at the start of the frozen window
+        self.win_dist = 0.0
+        self.win_rot = 0.0
+        self.stuck: Optional[Tuple[float, float, float]] = None  # the pose value last seen to change
+        self.stuck_dist = 0.0                                     # wheel travel / rotation since it changed
+        self.stuck_rot = 0.0
+        self.frozen = ""
+
+    def update(self, now: float, i: FailsafeInputs, th: Thresholds) -> Tuple[Raw, Raw]:
+        """(pose_jump, pose_frozen) raw levels after this observation."""
+        dt = 0.0 if self.t is None else max(0.0, now - self.t)
+        v_new = i.odom_linear_mps
+        w_new = i.odom_angular_radps
+        if self.odom_known and v_new is not None and w_new is not None:
+            vm, wm = 0.5 * (self.v + v_new), 0.5 * (self.w + w_new)
+            self.win_dist += abs(vm) * dt
+            self.win_rot += abs(wm) * dt
+            self.stuck_dist += abs(vm) * dt
+            self.stuck_rot += abs(wm) * dt
+            if self.ref is not None:
+                yaw = self.ref[2] + 0.5 * wm * dt
+                self.ref[0] += vm * dt * math.cos(yaw)
+                self.ref[1] += vm * dt * math.sin(yaw)
+                self.ref[2] += wm * dt
+        v_prev, odom_prev = self.v, self.odom_known
+        self.t = now
+        self.odom_known = v_new is not None and w_new is not None
+        self.v, self.w = (float(v_new), float(w_new)) if self.odom_known else (0.0, 0.0)  # type: ignore[arg-type]
+        if i.pose_xy_m is None:
+            return self._jump_raw(now, th), self._frozen_raw()
+        x, y = float(i.pose_xy_m[0]), float(i.pose_xy_m[1])
+        yaw = float(i.pose_yaw_rad) if i.pose_yaw_rad is not None else 0.0
+        new_pose = i.pose_stamp_s is None or self.stamp is None or i.pose_stamp_s != self.stamp
+        if not new_pose:
+            return self._jump_raw(now, th), self._frozen_raw()
+        p_dt = dt if (i.pose_stamp_s is None or self.stamp is None) else max(0.0, i.pose_stamp_s - self.stamp)
+        self.stamp = i.pose_stamp_s
+        opened = False
+        if self.ref is None and self.last is not None:
+            lx, ly, _ = self.last
+            moved = math.hypot(x - lx, y - ly)
+            if self.odom_known and odom_prev:
+                speed = min(th.max_speed_mps, max(abs(v_prev), abs(self.v)) + th.odom_speed_slack_mps)
+            else:
+                speed = th.max_speed_mps
+            allowed = speed * p_dt
+            if moved - allowed > th.pose_jump_m:
+                self.ref = list(self.last)
+                self.jump_since = now
+                self.jump_detail = (f"pose jumped {moved:.2f} m in {p_dt:.2f} s (the wheels allow {allowed:.2f} m "
+                                    f"+ {th.pose_jump_m} m)")
+                self.win = None
+                opened = True
+        if self.ref is not None and not opened:
+            off = math.hypot(x - self.ref[0], y - self.ref[1])
+            if off <= th.pose_jump_m:
+                self.ref, self.jump_since = None, None
+            else:
+                self.jump_detail = (f"pose ({x:.2f}, {y:.2f}) is {off:.2f} m from where the wheel odometry puts "
+                                    f"the robot ({self.ref[0]:.2f}, {self.ref[1]:.2f})")
+        if self.ref is None:
+            self.last = (x, y, yaw)
+            self._frozen_check(x, y, yaw, th)
+        return self._jump_raw(now, th), self._frozen_raw()
+
+    def _frozen_check(self, x: float, y: float, yaw: float, th: Thresholds) -> None:
+        st = self.stuck
+        if st is None or math.hypot(x - st[0], y - st[1]) > STUCK_EPS_M or abs(_wrap(yaw - st[2])) > STUCK_EPS_RAD:
+            self.stuck, self.stuck_dist, self.stuck_rot = (x, y, yaw), 0.0, 0.0
+        elif not self.frozen and (self.stuck_dist >= th.pose_frozen_m or self.stuck_rot >= th.pose_frozen_rad):
+            self.frozen = (f"the pose has not changed while the wheels travelled {self.stuck_dist:.2f} m and "
+                           f"turned {math.degrees(self.stuck_rot):.0f} deg (frozen pose)")
+        if self.win is None:
+            self.win, self.win_dist, self.win_rot = (x, y, yaw), 0.0, 0.0
+            return
+        wx, wy, wyaw = self.win
+        moved, turned = math.hypot(x - wx, y - wy), abs(_wrap(yaw - wyaw))
+        if self.frozen and (moved > th.pose_frozen_ratio * th.pose_frozen_m
+                            or turned > th.pose_frozen_ratio * th.pose_frozen_rad):
+            self.frozen = ""                           # the pose moves again
+            self.win, self.win_dist, self.win_rot = (x, y, yaw), 0.0, 0.0
+            return
+        if self.win_dist >= th.pose_frozen_m:
+            if moved < th.pose_frozen_ratio * self.win_dist:
+                self.frozen = (f"the wheels travelled {self.win_dist:.2f} m but the pose moved {moved:.2f} m "
+                               f"(frozen pose)")
+            self.win, self.win_dist, self.win_rot = (x, y, yaw), 0.0, 0.0
+        elif self.win_rot >= th.pose_frozen_rad:
+            if turned < th.pose_frozen_ratio * self.win_rot:
+                self.frozen = (f"the wheels turned {math.degrees(self.win_rot):.0f} deg but the pose turned "
+                               f"{math.degrees(turned):.0f} deg (frozen pose)")
+            self.win, self.win_dist, self.win_rot = (x, y, yaw), 0.0, 0.0
+
+    def _jump_raw(self, now: float, th: Thresholds) -> Raw:
+        if self.ref is None or self.jump_since is None:
+            return CLEAR
+        if now - self.jump_since > th.pose_jump_stop_s:
+            return Severity.STOP, f"{self.jump_detail} for more than {th.pose_jump_stop_s} s"
+        return Severity.HOLD, self.jump_detail
+
+    def _frozen_raw(self) -> Raw:
+        return (Severity.STOP, self.frozen) if self.frozen else CLEAR
+
+
+@dataclass(frozen=True)
+class Context:
+    """What a condition sees in one update."""
+
+    now: float
+    inputs: FailsafeInputs
+    th: Thresholds
+    pose_jump: Raw
+    pose_frozen: Raw
+
+
+def _c_estop(c: Context) -> Raw:
+    return (Severity.ESTOP, "base reports E-stop") if c.inputs.base_estop else CLEAR
+
+
+def _c_base_fault(c: Context) -> Raw:
+    faults = c.inputs.base_faults
+    if not faults:
+        return CLEAR
+    return max(FAULT_SEVERITY.get(f, Severity.WARN) for f in faults), "base error bits: " + ", ".join(faults)
+
+
+def _c_base_timeout(c: Context) -> Raw:
+    age, lim = c.inputs.base_status_age_s, c.th.base_timeout_s
+    return CLEAR if age <= lim else (Severity.HOLD, f"no base status for {age:.2f} s (limit {lim} s)")
+
+
+def _c_pose_stale(c: Context) -> Raw:
+    age, th = c.inputs.pose_age_s, c.th
+    if not age <= th.pose_lost_s:
+        return Severity.STOP, f"pose {age:.2f} s old (lost after {th.pose_lost_s} s)"
+    if age > th.pose_max_age_s:
+        return Severity.HOLD, f"pose {age:.2f} s old (limit {th.pose_max_age_s} s)"
+    return CLEAR
+
+
+def _c_outside_area(c: Context) -> Raw:
+    xy = c.inputs.pose_xy_m
+    if xy is None:
+        return CLEAR
+    out = _outside_by((xy[0], xy[1]), c.th.area_m)
+    if out > c.th.outside_tolerance_m:
+        return Severity.STOP, f"pose ({xy[0]:.2f}, {xy[1]:.2f}) is {out:.2f} m outside the area"
+    return CLEAR
+
+
+def _c_sensor_errors(c: Context) -> Raw:
+    n, th = c.inputs.sensor_errors, c.th
+    if n >= th.sensor_errors_stop:
+        return Severity.STOP, f"{n} consecutive sensor errors"
+    if n >= th.sensor_errors_hold:
+        return Severity.HOLD, f"{n} consecutive sensor errors"
+    if n >= th.sensor_errors_warn:
+        return Severity.WARN, f"{n} consecutive sensor error(s)"
+    return CLEAR
+
+
+def _c_pose_source_fault(c: Context) -> Raw:
+    f = c.inputs.pose_source_fault
+    return (Severity.STOP, f"pose source: {f}") if f else CLEAR
+
+
+def _c_session_lost(c: Context) -> Raw:
+    return CLEAR if c.inputs.session_alive else (Severity.HOLD, "zenoh session or pose publisher lost")
+
+
+def _c_step_limit(c: Context) -> Raw:
+    n, lim = c.inputs.steps, c.th.max_steps
+    return (Severity.STOP, f"{n} moves, limit {lim}") if n > lim else CLEAR
+
+
+def _c_no_safe_heading(c: Context) -> Raw:
+    return (Severity.STOP, "every heading leaves the area") if c.inputs.no_safe_heading else CLEAR
+
+
+def _c_operator_pause(c: Context) -> Raw:
+    return (Severity.HOLD, "operator pause") if c.inputs.operator_pause else CLEAR
+
+
+@dataclass(frozen=True)
+class Condition:
+    """One row of the failsafe table: what it watches, its rule (with the default thresholds in ``{}``), how it
+    clears, and the function giving its raw level (None: computed by the arbiter from the others)."""
+
+    name: str
+    watches: str
+    rule: str
+    clears: str
+    evaluate: Optional[Callable[[Context], Raw]]
+
+
+_AFTER_CLEAR = "after `clear_s` ({clear_s} s) without it"
+
+TABLE: Tuple[Condition, ...] = (
+    Condition("estop", "base status `estop`", "ESTOP", "never (final)", _c_estop),
+    Condition("base_fault", "base error bits (`BaseStatus.faults`)", "by the table below; unknown bits WARN",
+              _AFTER_CLEAR, _c_base_fault),
+    Condition("base_timeout", "age of the last good base status", "> `base_timeout_s` ({base_timeout_s} s): HOLD",
+              _AFTER_CLEAR, _c_base_timeout),
+    Condition("pose_stale", "pose age", "> `pose_max_age_s` ({pose_max_age_s} s): HOLD; > `pose_lost_s` "
+              "({pose_lost_s} s): STOP", _AFTER_CLEAR, _c_pose_stale),
+    Condition("pose_jump", "consecutive poses (each new stamp) vs. the wheel odometry",
+              "a step beyond (\\|v_odom\\| + `odom_speed_slack_mps` ({odom_speed_slack_mps} m/s)) x dt + `pose_jump_m` "
+              "({pose_jump_m} m): HOLD; the offset from the dead-reckoned last good pose still above `pose_jump_m` "
+              "after `pose_jump_stop_s` ({pose_jump_stop_s} s): STOP",
+              "a pose within `pose_jump_m` of the dead-reckoned reference, then `clear_s` ({clear_s} s)", None),
+    Condition("pose_frozen", "pose motion vs. the wheel odometry",
+              "the wheels travel `pose_frozen_m` ({pose_frozen_m} m) or turn `pose_frozen_rad` ({pose_frozen_rad} "
+              "rad) while the pose moves less than `pose_frozen_ratio` ({pose_frozen_ratio}) of it: STOP",
+              "the pose moves again, then `clear_s` ({clear_s} s)", None),
+    Condition("pose_source", "the pose source's own fault (a second publisher)", "STOP", _AFTER_CLEAR,
+              _c_pose_source_fault),
+    Condition("outside_area", "pose", "more than `outside_tolerance_m` ({outside_tolerance_m} m) outside the area: "
+              "STOP", _AFTER_CLEAR, _c_outside_area),
+    Condition("sensor_errors", "consecutive failed reads", ">= `sensor_errors_warn` ({sensor_errors_warn}): WARN, "
+              ">= `sensor_errors_hold` ({sensor_errors_hold}): HOLD, >= `sensor_errors_stop` ({sensor_errors_stop}): "
+              "STOP", "one good read, then `clear_s` ({clear_s} s)", _c_sensor_errors),
+    Condition("session_lost", "Zenoh pose publisher liveliness / session", "lost: HOLD", _AFTER_CLEAR,
+              _c_session_lost),
+    Condition("step_limit", "moves", "more than the limit: STOP (the phase table ends normally at the limit first)",
+              _AFTER_CLEAR, _c_step_limit),
+    Condition("no_safe_heading", "every heading leaves the area", "STOP", _AFTER_CLEAR, _c_no_safe_heading),
+    Condition("operator_pause", "remote `pause` (until `resume`)", "HOLD", _AFTER_CLEAR, _c_operator_pause),
+    Condition("hold_timeout", "HOLD duration", "> `hold_timeout_s` ({hold_timeout_s} s): STOP",
+              "when the level falls below HOLD", None),
+)
+CONDITIONS = tuple(c.name for c in TABLE)
+
+
 class FailsafeArbiter:
-    """Evaluates every condition, latches with hysteresis, and answers the highest severity."""
+    """Evaluates every condition of :data:`TABLE`, latches with hysteresis, and answers the highest severity."""
 
     def __init__(self, th: Thresholds):
         self.th = th
         self.latches: Dict[str, _Latch] = {n: _Latch() for n in CONDITIONS}
-        self._last_pose: Optional[Tuple[float, float, float]] = None   # t, x, y
+        self.pose_track = PoseTrack()
         self._hold_since: Optional[float] = None
         self._estop = False
         self.severity = Severity.NONE
 
-    def _raw(self, now: float, i: FailsafeInputs) -> Dict[str, Tuple[Severity, str]]:
-        th = self.th
-        r: Dict[str, Tuple[Severity, str]] = {}
-        r["estop"] = (Severity.ESTOP, "base reports E-stop") if i.base_estop else (Severity.NONE, "")
-        if i.base_faults:
-            sev = max(FAULT_SEVERITY.get(f, Severity.WARN) for f in i.base_faults)
-            r["base_fault"] = (sev, "base error bits: " + ", ".join(i.base_faults))
-        else:
-            r["base_fault"] = (Severity.NONE, "")
-        r["base_timeout"] = ((Severity.HOLD, f"no base status for {i.base_status_age_s:.2f} s "
-                              f"(limit {th.base_timeout_s} s)") if not i.base_status_age_s <= th.base_timeout_s
-                             else (Severity.NONE, ""))
-        age = i.pose_age_s
-        if not age <= th.pose_lost_s:
-            r["pose_stale"] = (Severity.STOP, f"pose {age:.2f} s old (lost after {th.pose_lost_s} s)")
-        elif age > th.pose_max_age_s:
-            r["pose_stale"] = (Severity.HOLD, f"pose {age:.2f} s old (limit {th.pose_max_age_s} s)")
-        else:
-            r["pose_stale"] = (Severity.NONE, "")
-        r["pose_jump"] = (Severity.NONE, "")
-        r["outside_area"] = (Severity.NONE, "")
-        if i.pose_xy_m is not None:
-            x, y = i.pose_xy_m
-            if self._last_pose is not None:
-                t0, x0, y0 = self._last_pose
-                moved = math.hypot(x - x0, y - y0)
-                allowed = th.max_speed_mps * max(0.0, now - t0)
-                if moved - allowed > th.pose_jump_m:
-                    r["pose_jump"] = (Severity.HOLD, f"pose jumped {moved:.2f} m in {now - t0:.2f} s "
-                                      f"(at most {allowed:.2f} m + {th.pose_jump_m} m)")
-            self._last_pose = (now, x, y)
-            out = _outside_by((x, y), th.area_m)
-            if out > th.outside_tolerance_m:
-                r["outside_area"] = (Severity.STOP, f"pose ({x:.2f}, {y:.2f}) is {out:.2f} m outside the area")
-        n = i.sensor_errors
-        if n >= th.sensor_errors_stop:
-            r["sensor_errors"] = (Severity.STOP, f"{n} consecutive sensor errors")
-        elif n >= th.sensor_errors_hold:
-            r["sensor_errors"] = (Severity.HOLD, f"{n} consecutive sensor errors")
-        elif n >= th.sensor_errors_warn:
-            r["sensor_errors"] = (Severity.WARN, f"{n} consecutive sensor error(s)")
-        else:
-            r["sensor_errors"] = (Severity.NONE, "")
-        r["session_lost"] = (Severity.NONE, "") if i.session_alive else (Severity.HOLD, "zenoh session or pose "
-                                                                           "publisher lost")
-        r["step_limit"] = ((Severity.STOP, f"{i.steps} moves, limit {th.max_steps}") if i.steps > th.max_steps
-                           else (Severity.NONE, ""))
-        r["no_safe_heading"] = ((Severity.STOP, "every heading leaves the area") if i.no_safe_heading
-                                else (Severity.NONE, ""))
-        r["operator_pause"] = (Severity.HOLD, "operator pause") if i.operator_pause else (Severity.NONE, "")
-        return r
+    def _raw(self, now: float, i: FailsafeInputs) -> Dict[str, Raw]:
+        jump, frozen = self.pose_track.update(now, i, self.th)
+        ctx = Context(now, i, self.th, jump, frozen)
+        out: Dict[str, Raw] = {}
+        for c in TABLE:
+            if c.evaluate is not None:
+                out[c.name] = c.evaluate(ctx)
+        out["pose_jump"], out["pose_frozen"] = jump, frozen
+        return out
 
     def update(self, now: float, inputs: FailsafeInputs) -> Verdict:
         events: List[FailsafeEvent] = []
         raw = self._raw(now, inputs)
-        for name, (sev, detail) in raw.items():
+        for name in CONDITIONS:
+            if name not in raw:
+                continue
+            sev, detail = raw[name]
             latch = self.latches[name]
             prev = latch.level
             if latch.update(now, sev, detail, self.th.clear_s):
@@ -267,4 +503,13 @@ def render_fault_table() -> str:
     lines = ["| base error bit | severity |", "|---|---|"]
     lines += [f"| `{name}` | {sev.name} |" for name, sev in FAULT_SEVERITY.items()]
     lines.append("| any other (`bit_<n>`) | WARN |")
+    return "\n".join(lines) + "\n"
+
+
+def render_condition_table(th: Optional[Thresholds] = None) -> str:
+    """The failsafe conditions (:data:`TABLE`) as a markdown table, with the default thresholds filled in."""
+    vals = dataclasses.asdict(th if th is not None else Thresholds())
+    lines = ["| condition | watches | rule (defaults) | clears |", "|---|---|---|---|"]
+    for c in TABLE:
+        lines.append(f"| `{c.name}` | {c.watches} | {c.rule.format(**vals)} | {c.clears.format(**vals)} |")
     return "\n".join(lines) + "\n"

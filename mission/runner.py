@@ -258,20 +258,22 @@ class MissionRunner:
             age = float(rig.pose.age_s())
         except DriverError:
             age = math.inf
-        xy = None
+        xy = yaw = stamp = None
         if math.isfinite(age):
             try:
                 p = rig.pose.latest()
-                xy = (p.x_m, p.y_m)
+                xy, yaw, stamp = (p.x_m, p.y_m), p.yaw_rad, p.stamp_s
                 self.position = (p.x_m, p.y_m, p.yaw_rad)
                 self._maybe_log_pose(now)
             except DriverError:
                 pass
         estop, faults = False, ()
+        odom_v = odom_w = None
         try:
             st = rig.base.status()
             self._last_base_ok = st.stamp_s
             estop, faults = st.estop, tuple(st.faults)
+            odom_v, odom_w = st.linear_mps, st.angular_radps
         except DriverError:
             pass
         try:
@@ -281,7 +283,9 @@ class MissionRunner:
         with self._cmd_lock:
             pause = self._pause
         steps = self.state.steps if self.state is not None else 0
-        inp = FailsafeInputs(pose_age_s=age, pose_xy_m=xy, sensor_errors=self.sensor_errors,
+        inp = FailsafeInputs(pose_age_s=age, pose_xy_m=xy, pose_yaw_rad=yaw, pose_stamp_s=stamp,
+                             odom_linear_mps=odom_v, odom_angular_radps=odom_w,
+                             pose_source_fault=self._pose_source_fault(), sensor_errors=self.sensor_errors,
                              base_status_age_s=max(0.0, now - self._last_base_ok), base_estop=estop,
                              base_faults=faults, session_alive=alive, steps=steps,
                              no_safe_heading=self.no_safe_heading, operator_pause=pause)
@@ -297,6 +301,31 @@ class MissionRunner:
                                "gas": f"errors {self.sensor_errors}" if self.sensor_errors else "ok"})
         self.verdict = v
         return v
+
+    def _pose_source_fault(self) -> str:
+        """The pose source's own fault report, for drivers that have one (a second publisher seen)."""
+        fn = getattr(self.rig.pose, "fault", None)
+        if fn is None:
+            return ""
+        try:
+            return str(fn() or "")
+        except DriverError as exc:
+            return f"{type(exc).__name__}: {exc}"
+
+    def _move_check(self) -> Optional[str]:
+        """Called by the move every control tick: operator commands and failsafes reach a running move. Ends it
+        on an abort (``abort``), an E-stop (``estop``) or a failsafe at HOLD or above (``failsafe``)."""
+        now = self.clock.now()
+        self._poll_telemetry()
+        v = self._check_failsafes(now)
+        with self._cmd_lock:
+            if self._abort:
+                return "abort"
+        if v.severity >= Severity.ESTOP:
+            return "estop"
+        if v.severity >= Severity.HOLD:
+            return "failsafe"
+        return None
 
     def _maybe_log_pose(self, now: float, force: bool = False) -> None:
         if self.position is None:
@@ -466,7 +495,8 @@ class MissionRunner:
                                        "decision_ms": decision_ms, "t_s": now - self.t_start})
         self._ensure_armed()
         try:
-            res = move_step(self.rig.base, self.rig.pose, safe, self.env.step_m, self.clock, self.cfg.motion)
+            res = move_step(self.rig.base, self.rig.pose, safe, self.env.step_m, self.clock, self.cfg.motion,
+                            check=self._move_check)
             self.log.write("move", self.clock.now(), step=step_no, ok=res.ok, reason=res.reason,
                            start_xy_m=list(res.start_xy_m), end_xy_m=list(res.end_xy_m),
                            travelled_m=res.travelled_m, duration_s=res.duration_s)

@@ -72,9 +72,99 @@ def test_pose_jump_holds_unless_speed_explains_it():
     v = arb.update(2.1, replace(OK, pose_xy_m=(4.0, 1.0)))                                 # 1 m in 0.1 s
     assert (v.severity, v.reasons) == (Severity.HOLD, ("pose_jump",))
     assert "jumped 1.00 m" in v.events[0].detail
-    assert arb.update(2.2, replace(OK, pose_xy_m=(4.0, 1.0))).severity == Severity.HOLD
-    assert arb.update(3.1, replace(OK, pose_xy_m=(4.0, 1.0))).severity == Severity.HOLD
-    assert arb.update(3.2, replace(OK, pose_xy_m=(4.0, 1.0))).severity == Severity.NONE
+
+
+def test_a_pose_jump_holds_until_the_pose_is_consistent_again_not_on_a_timer():
+    arb = FailsafeArbiter(TH)
+    arb.update(0.0, replace(OK, pose_xy_m=(3.0, 1.0)))
+    assert arb.update(0.1, replace(OK, pose_xy_m=(4.0, 1.0))).severity == Severity.HOLD
+    held = [v.severity for _, v in ticks(arb, 0.2, 3.0, replace(OK, pose_xy_m=(4.0, 1.0)))]
+    assert set(held) == {Severity.HOLD}                  # 2.8 s on, the offset is still there: still held
+    back = ticks(arb, 3.0, 4.5, replace(OK, pose_xy_m=(3.05, 1.0)))   # consistent with the reference again
+    assert back[0][1].severity == Severity.HOLD                       # ... and then clear_s without it
+    assert [t for t, v in back if v.severity == Severity.NONE][0] == pytest.approx(4.0)
+
+
+def test_a_pose_offset_that_persists_becomes_a_stop():
+    th = replace(TH, pose_jump_stop_s=2.0)
+    arb = FailsafeArbiter(th)
+    arb.update(0.0, replace(OK, pose_xy_m=(3.0, 1.0)))
+    arb.update(0.1, replace(OK, pose_xy_m=(5.5, 1.0)))
+    seen = ticks(arb, 0.2, 2.5, replace(OK, pose_xy_m=(5.5, 1.0)))
+    stop = [t for t, v in seen if v.severity == Severity.STOP]
+    assert stop[0] == pytest.approx(2.2) and seen[-1][1].reasons == ("pose_jump",)
+    assert "for more than 2.0 s" in arb.active()["pose_jump"][1]
+
+
+def test_the_wheel_odometry_bounds_a_pose_step_at_the_pose_rate():
+    # 0.5 m/s on the wheels: in 0.1 s the pose may move 0.07 m + pose_jump_m; at 1.0 m/s max speed, 0.6 m would
+    # pass the speed rule but not the wheels' (standing still, 0.6 m in 0.1 s)
+    still = replace(OK, odom_linear_mps=0.0, odom_angular_radps=0.0)
+    arb = FailsafeArbiter(TH)
+    arb.update(0.0, replace(still, pose_xy_m=(3.0, 1.0), pose_stamp_s=0.0))
+    v = arb.update(0.1, replace(still, pose_xy_m=(3.6, 1.0), pose_stamp_s=0.1))
+    assert v.reasons == ("pose_jump",) and "the wheels allow 0.02 m" in v.events[0].detail
+    moving = replace(OK, odom_linear_mps=0.5, odom_angular_radps=0.0)
+    arb = FailsafeArbiter(TH)
+    arb.update(0.0, replace(moving, pose_xy_m=(3.0, 1.0), pose_stamp_s=0.0))
+    assert arb.update(0.1, replace(moving, pose_xy_m=(3.55, 1.0), pose_stamp_s=0.1)).severity == Severity.NONE
+
+
+def test_a_repeated_pose_stamp_is_not_a_new_pose():
+    arb = FailsafeArbiter(TH)
+    arb.update(0.0, replace(OK, pose_xy_m=(3.0, 1.0), pose_stamp_s=0.0))
+    # the same stamp seen again after 3 s is not compared (no new pose arrived)
+    assert arb.update(3.0, replace(OK, pose_xy_m=(3.0, 1.0), pose_stamp_s=0.0)).severity == Severity.NONE
+    assert arb.pose_track.stamp == 0.0
+
+
+def test_the_dead_reckoned_reference_follows_the_wheels_during_a_jump():
+    drive = replace(OK, odom_linear_mps=1.0, odom_angular_radps=0.0)
+    arb = FailsafeArbiter(replace(TH, pose_jump_stop_s=100.0))
+    arb.update(0.0, replace(drive, pose_xy_m=(1.0, 1.0), pose_yaw_rad=0.0, pose_stamp_s=0.0))
+    assert arb.update(0.1, replace(drive, pose_xy_m=(3.0, 1.0), pose_yaw_rad=0.0,
+                                   pose_stamp_s=0.1)).severity == Severity.HOLD
+    # the wheels carry the reference from (1, 1) east at 1 m/s; at t = 1.1 s it is at (2.1, 1)
+    v = arb.update(1.1, replace(drive, pose_xy_m=(2.1, 1.0), pose_yaw_rad=0.0, pose_stamp_s=1.1))
+    assert arb.pose_track.ref is None and arb.pose_track.last == (2.1, 1.0, 0.0)
+    assert v.severity == Severity.HOLD                      # consistent again; clears after clear_s
+
+
+def test_a_frozen_pose_while_the_wheels_drive_stops():
+    drive = replace(OK, odom_linear_mps=0.3, odom_angular_radps=0.0, pose_xy_m=(4.0, 4.0), pose_yaw_rad=0.0)
+    arb = FailsafeArbiter(TH)
+    out = [(round(k * TICK, 3), arb.update(k * TICK, replace(drive, pose_stamp_s=k * TICK))) for k in range(20)]
+    stop = [t for t, v in out if v.severity == Severity.STOP]
+    # 0.3 m of wheel travel at 0.3 m/s: caught on the first pose after 1 s
+    assert stop[0] == pytest.approx(1.0, abs=TICK + 1e-9) and out[-1][1].reasons == ("pose_frozen",)
+    assert "the wheels travelled 0.30 m but the pose moved 0.00 m" in arb.active()["pose_frozen"][1]
+
+
+def test_a_frozen_heading_while_the_wheels_turn_stops():
+    turn = replace(OK, odom_linear_mps=0.0, odom_angular_radps=1.0, pose_xy_m=(4.0, 4.0), pose_yaw_rad=0.2)
+    arb = FailsafeArbiter(TH)
+    out = [arb.update(k * TICK, replace(turn, pose_stamp_s=k * TICK)) for k in range(10)]
+    assert out[-1].reasons == ("pose_frozen",) and "turned" in arb.active()["pose_frozen"][1]
+
+
+def test_a_pose_that_follows_the_wheels_is_neither_frozen_nor_a_jump():
+    arb = FailsafeArbiter(TH)
+    for k in range(100):
+        t = k * TICK
+        v = arb.update(t, replace(OK, odom_linear_mps=0.3, odom_angular_radps=0.1, pose_stamp_s=t,
+                                  pose_xy_m=(1.0 + 0.3 * t, 1.0), pose_yaw_rad=0.1 * t))
+        assert v.severity == Severity.NONE, (t, v)
+
+
+def test_without_wheel_odometry_the_frozen_check_does_not_guess():
+    arb = FailsafeArbiter(TH)
+    for k in range(100):
+        assert arb.update(k * TICK, replace(OK, pose_stamp_s=k * TICK)).severity == Severity.NONE
+
+
+def test_a_pose_source_fault_stops():
+    v = FailsafeArbiter(TH).update(0.0, replace(OK, pose_source_fault="second publisher abc"))
+    assert (v.severity, v.reasons) == (Severity.STOP, ("pose_source",))
 
 
 def test_pose_far_outside_the_area_stops():

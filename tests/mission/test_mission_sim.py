@@ -338,3 +338,105 @@ def test_a_fixed_background_reads_nothing_during_settle_and_averaging_takes_n_fr
         if i:
             assert min(m["sample_stamp_s"]) - moves[i - 1]["t_s"] >= 5.0 - 1e-9
     assert result.steps == 3
+
+
+# ------------------------------------------------------------------------------------------------ the pose lies
+
+
+def _true_outside_by(rig, env) -> float:
+    x, y, _ = rig.world.robot.get()
+    w, h = env.area_m
+    return math.hypot(max(0.0 - x, x - w, 0.0), max(0.0 - y, y - h, 0.0))
+
+
+def _track_true_outside(rig, env, box):
+    """Record, every clock tick, how far the TRUE robot is outside the area."""
+    box["out"] = 0.0
+
+    def listener(t0: float, t1: float) -> None:
+        box["out"] = max(box["out"], _true_outside_by(rig, env))
+    rig.clock.add_listener(listener)
+
+
+@pytest.mark.parametrize("seed,step", [(0, 2), (11, 5), (3, 9)])
+def test_a_frozen_pose_during_a_move_stops_the_mission_inside_the_area(tmp_path, seed, step):
+    cfg = cfg_for(seed, max_steps=60)
+    box: Dict[str, Any] = {}
+
+    def freeze(rig, runner):
+        _track_true_outside(rig, runner.env, box)
+        clear_at(rig, rig.clock.now() + 0.5, lambda: setattr(rig.pose.faults, "freeze", True))
+
+    result, runner, log = run_sim(tmp_path, cfg, at_step={step: freeze})
+    assert (result.reason, result.detail) == ("failsafe", "pose_frozen")
+    assert result.steps == step and log.of("move")[-1]["reason"] == "failsafe"
+    assert ("pose_frozen", "STOP") in failsafe_events(log)
+    assert box["out"] == 0.0                          # the true robot never left the area
+    truth = runner.rig.world.robot.get()
+    frozen = log.of("pose")[-1]                       # what the pose source said at the end
+    gap = math.hypot(truth[0] - frozen["x_m"], truth[1] - frozen["y_m"])
+    assert gap < 0.35                                 # stopped about pose_frozen_m past the freeze
+
+
+def test_a_frozen_pose_at_the_edge_stops_before_the_robot_leaves(tmp_path):
+    """The always-west policy hugs the west edge: with the pose frozen, the robot would keep driving out."""
+    box: Dict[str, Any] = {}
+
+    def freeze(rig, runner):
+        _track_true_outside(rig, runner.env, box)
+        rig.pose.faults.freeze = True
+
+    result, runner, log = run_sim(tmp_path, cfg_for(0, max_steps=20), policy=AlwaysWest(), at_step={3: freeze})
+    assert (result.reason, result.detail) == ("failsafe", "pose_frozen")
+    assert box["out"] <= 0.05
+
+
+@pytest.mark.parametrize("dx,dy", [(2.5, 0.0), (0.0, -2.5), (-1.8, 1.8)])
+def test_a_relocalisation_offset_during_a_move_holds_then_stops_inside_the_area(tmp_path, dx, dy):
+    box: Dict[str, Any] = {}
+
+    def jump(rig, runner):
+        _track_true_outside(rig, runner.env, box)
+
+        def shift():
+            rig.pose.faults.jump_x_m, rig.pose.faults.jump_y_m = dx, dy
+        clear_at(rig, rig.clock.now() + 0.6, shift)
+
+    result, runner, log = run_sim(tmp_path, cfg_for(11, max_steps=60), at_step={4: jump})
+    ev = failsafe_events(log)
+    assert log.of("move")[-1]["reason"] == "failsafe" and log.of("move")[-1]["step"] == 4
+    assert box["out"] == 0.0
+    assert ev[0] == ("pose_jump", "HOLD")
+    if (dx, dy) == (0.0, -2.5):        # the shifted pose is 2 m south of the area: that STOP comes first
+        assert (result.reason, result.detail) == ("failsafe", "outside_area")
+        return
+    assert (result.reason, result.detail) == ("failsafe", "pose_jump")
+    hold = [r for r in log.of("failsafe") if r["name"] == "pose_jump"]
+    assert [h["severity"] for h in hold] == ["HOLD", "STOP"]
+    assert 5.0 <= hold[1]["t_s"] - hold[0]["t_s"] <= 5.5          # pose_jump_stop_s, not a timer that clears
+
+
+def test_a_pose_glitch_that_goes_away_holds_and_the_mission_goes_on(tmp_path):
+    def glitch(rig, runner):
+        def shift():
+            rig.pose.faults.jump_x_m = 2.0
+        clear_at(rig, rig.clock.now() + 0.6, shift)
+        clear_at(rig, rig.clock.now() + 2.0, lambda: setattr(rig.pose.faults, "jump_x_m", 0.0))
+
+    result, _, log = run_sim(tmp_path, cfg_for(11, max_steps=60), at_step={4: glitch})
+    ev = failsafe_events(log)
+    assert ("pose_jump", "HOLD") in ev and ("pose_jump", "NONE") in ev and ("pose_jump", "STOP") not in ev
+    assert result.reason == "converged" and result.success
+
+
+def test_abort_reaches_a_running_move_within_one_control_tick(tmp_path):
+    cfg = cfg_for(11, max_steps=60, motion={"max_linear_mps": 0.05})
+
+    def abort(rig, runner):
+        clear_at(rig, rig.clock.now() + 2.0, lambda: runner.command("abort"))
+
+    result, runner, log = run_sim(tmp_path, cfg, at_step={3: abort})
+    assert result.reason == "abort"
+    cmd = log.of("command")[-1]
+    mv = log.of("move")[-1]
+    assert mv["reason"] == "abort" and 0.0 <= mv["t_s"] - cmd["t_s"] <= 1.0 / cfg.motion.control_hz + 0.051

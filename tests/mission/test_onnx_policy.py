@@ -151,7 +151,8 @@ def test_a_mission_with_a_broken_model_fails_before_the_drivers_open(tmp_path):
 def test_the_onnx_policy_never_imports_torch(tmp_path):
     p = linear_model(tmp_path / "vec.onnx", F, 2, np.zeros((F, 2)), np.array([0.0, 1.0]))
     code = ("import sys; from fieldste.config import load_env_config; from fieldste.onnx_policy import OnnxPolicy;"
-            f"OnnxPolicy({str(p)!r}, load_env_config('lab')); import mission.runner, mission.launch, mission.check, mission.demo;"
+            f"OnnxPolicy({str(p)!r}, load_env_config('lab'));"
+            "import mission.runner, mission.launch, mission.check, mission.demo;"
             "print('torch' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
