@@ -1,11 +1,12 @@
-"""``fieldste mission --check``: validate the config and probe each driver (open, one sample, close); the base is
-never armed or moved."""
+"""``fieldste mission --check``: validate the config and probe each driver (open, one sample, close; the base is
+never armed or moved) and telemetry (the ACL file exists and parses, the listen endpoint opens). It takes the
+robot's lock first, so it is refused while a mission runs (opening the serial ports would disturb its links)."""
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import List
+from typing import List, Optional
 
 from drivers.errors import DriverError
 from mission.config import MissionConfig
@@ -66,3 +67,47 @@ def _probe_base(base, cfg: MissionConfig) -> str:
     return (f"battery {st.battery_v:.2f} V, estop {st.estop}, faults {list(st.faults) or 'none'}, "
             f"armed {st.armed}")
 
+
+
+def check_telemetry(cfg: MissionConfig) -> List[ProbeResult]:
+    """The ACL file exists and parses; the telemetry session (its listen endpoints) opens and closes."""
+    tc = cfg.telemetry
+    if not tc.enabled:
+        return [ProbeResult("telemetry", True, "disabled")]
+    from mission.telemetry import load_access_control, open_telemetry_session
+    out: List[ProbeResult] = []
+    if tc.acl_file:
+        try:
+            block = load_access_control(tc.acl_file)
+            out.append(ProbeResult("acl", True, f"{tc.acl_file}: {len(block.get('rules', []))} rules, default "
+                                                f"{block.get('default_permission', '?')}"))
+        except ValueError as exc:
+            return out + [ProbeResult("acl", False, str(exc))]
+    assert tc.session is not None       # validated by the config
+    try:
+        session = open_telemetry_session(tc.session, tc.acl_file)
+    except (DriverError, OSError, ValueError) as exc:
+        return out + [ProbeResult("telemetry", False, f"{tc.session.describe()}: {type(exc).__name__}: {exc}")]
+    from drivers.zenoh_session import release
+    release((), session, True)
+    return out + [ProbeResult("telemetry", True, f"session opened and closed: {tc.session.describe()}")]
+
+
+def run_check(cfg: MissionConfig, config_name: Optional[str]) -> int:
+    """``fieldste mission --check``; 0 if every probe passed, 1 if one failed, 7 while a mission runs."""
+    import sys
+
+    from mission import exits
+    from mission.launch import RobotLock, RobotLocked, describe_run, lock_path
+    print(f"config ok: {config_name or '(embedded default)'}: env {cfg.env}, drivers {cfg.drivers.kind}, "
+          f"policy {cfg.policy.name}; {describe_run(cfg).split(':')[0]} (--check never moves it)")
+    try:
+        with RobotLock(lock_path(cfg), "mission --check"):
+            results = check_drivers(cfg) + check_telemetry(cfg)
+    except RobotLocked as exc:
+        print(f"fieldste mission --check: refused: {exc}; --check opens the robot's ports and would disturb the "
+              f"running mission: stop it first", file=sys.stderr)
+        return exits.LOCKED
+    for r in results:
+        print(f"  {'ok  ' if r.ok else 'FAIL'} {r.driver:9s} {r.detail}")
+    return 0 if all(r.ok for r in results) else 1

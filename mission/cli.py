@@ -87,7 +87,8 @@ command("evaluate", "evaluate a policy over many episodes (Table IV columns)")((
 # ------------------------------------------------------------------------------------------------ monitor
 def _monitor_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--connect", action="append", default=None, metavar="ENDPOINT",
-                   help="zenoh endpoint to connect to (repeatable; default tcp/127.0.0.1:7447 unless --listen)")
+                   help="zenoh endpoint to connect to (repeatable; default tcp/127.0.0.1:7448, the telemetry "
+                        "port, unless --listen)")
     p.add_argument("--listen", action="append", default=None, metavar="ENDPOINT",
                    help="zenoh endpoint to listen on (repeatable)")
     p.add_argument("--mode", default="peer", choices=("peer", "client"), help="zenoh session mode")
@@ -125,54 +126,13 @@ command("demo", "a headless simulated mission on the embedded lab config (--hil:
 
 # ------------------------------------------------------------------------------------------------ mission
 def _mission_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--config", default=None, help="mission config YAML (default: the embedded simulated one)")
-    p.add_argument("--resume", default=None, metavar="LOG", help="continue the interrupted mission of this log")
-    p.add_argument("--check", action="store_true",
-                   help="validate the config and probe each driver (open, read one sample, close); no motion")
-    p.add_argument("--out", default=None, help="run folder (default: <log.dir>/<robot_id>-<time>)")
-
-
-def _stop_on_sigterm():
-    """systemd stops the service with SIGTERM: turn it into SystemExit so the runner stops the base, logs the
-    interruption and closes the drivers (the mission can then be resumed). Returns the previous handler."""
-    import signal
-    import threading
-
-    def handler(signum, frame):
-        raise SystemExit(128 + signum)
-
-    if threading.current_thread() is not threading.main_thread():
-        return None
-    return signal.signal(signal.SIGTERM, handler)
+    from mission.launch import add_arguments
+    add_arguments(p)
 
 
 def _mission_run(args: argparse.Namespace) -> int:
-    from drivers.errors import DriverError
-    from mission.check import check_drivers
-    from mission.config import default_mission_config, load_mission_config
-    from mission.demo import ProgressPrinter
-    from mission.launch import run_mission
-    cfg = load_mission_config(args.config) if args.config else default_mission_config()
-    if args.check:
-        print(f"config ok: {args.config or '(embedded default)'}: env {cfg.env}, drivers {cfg.drivers.kind}, "
-              f"policy {cfg.policy.name}")
-        results = check_drivers(cfg)
-        for r in results:
-            print(f"  {'ok  ' if r.ok else 'FAIL'} {r.driver:6s} {r.detail}")
-        return 0 if all(r.ok for r in results) else 1
-    import signal
-    previous = _stop_on_sigterm()
-    try:
-        result = run_mission(cfg, out_dir=args.out, resume_log=args.resume, progress=ProgressPrinter())
-    except DriverError as exc:
-        print(f"fieldste mission: driver error: {exc}", file=sys.stderr)
-        return 3
-    finally:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
-    print(json.dumps({"reason": result.reason, "detail": result.detail, "log": result.log_path,
-                      **result.summary()}))
-    return 0 if result.reason in ("converged", "step_limit") else 1
+    from mission.launch import run_cli
+    return run_cli(args)
 
 
 command("mission", "run (or --resume, or --check) a mission from a config")((_mission_args, _mission_run))

@@ -211,8 +211,13 @@ class TelemetryConfig:
     acl_file: Optional[str] = None      # a Zenoh access_control block (JSON5) applied to the session
 
     def validate(self, path: str) -> None:
+        pre = path + "." if path else ""
         if self.enabled and self.session is None:
-            raise ConfigError(f"{path + '.' if path else ''}session: telemetry needs a zenoh session")
+            raise ConfigError(f"{pre}session: telemetry needs a zenoh session")
+        if self.remote_commands and not self.acl_file:
+            raise ConfigError(f"{pre}remote_commands: true needs {pre}acl_file: without an access-control list any "
+                              f"peer that reaches the telemetry port could abort or pause the robot (see "
+                              f"deploy/zenoh-monitor-acl.json5 and deploy/README.md, 'Remote commands')")
 
 
 @dataclass(frozen=True)
@@ -238,6 +243,9 @@ class MissionConfig:
     failsafe: FailsafeConfig = field(default_factory=FailsafeConfig)
     telemetry: TelemetryConfig = field(default_factory=TelemetryConfig)
     log: LogConfig = field(default_factory=LogConfig)
+    lock_dir: Optional[str] = field(default=None, metadata={
+        "doc": "folder of the robot's single-instance lock (fieldste-<robot_id>.lock); default /run/lock for "
+               "real drivers; sim and hil missions lock only when set"})
 
     def validate(self, path: str) -> None:
         if self.drivers.kind == "real" and self.plume is None:

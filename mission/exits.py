@@ -68,3 +68,53 @@ def render_exit_codes() -> str:
     lines += [f"| {e.code} | `{e.name}` | {e.meaning} | {'yes, with `--resume`' if e.restart else 'no'} |"
               for e in TABLE]
     return "\n".join(lines) + "\n"
+
+
+class Interrupted(BaseException):
+    """SIGINT or SIGTERM arrived (raised by :func:`stop_signals`' handlers). A BaseException, like
+    KeyboardInterrupt, so no ``except Exception`` swallows it; the runner stops the base and logs
+    ``interrupted``, the command prints how to resume and exits ``128 + signum``."""
+
+    def __init__(self, signum: int, log_path: Optional[str] = None):
+        super().__init__(signum)
+        self.signum = int(signum)
+        self.log_path = log_path
+
+    @property
+    def name(self) -> str:
+        import signal
+        try:
+            return signal.Signals(self.signum).name
+        except ValueError:
+            return f"signal {self.signum}"
+
+    @property
+    def exit_code(self) -> int:
+        return 128 + self.signum
+
+
+class stop_signals:
+    """Context manager: while inside, SIGINT and SIGTERM raise :class:`Interrupted` in the main thread (elsewhere
+    it does nothing); the previous handlers come back on exit."""
+
+    def __init__(self) -> None:
+        self._previous: dict = {}
+
+    def __enter__(self) -> stop_signals:
+        import signal
+        import threading
+        if threading.current_thread() is not threading.main_thread():
+            return self
+
+        def handler(signum, frame):
+            raise Interrupted(signum)
+
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            self._previous[sig] = signal.signal(sig, handler)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        import signal
+        for sig, prev in self._previous.items():
+            signal.signal(sig, prev)
+        self._previous = {}

@@ -1,17 +1,109 @@
-"""Start-up of a mission: the policy, the rig, telemetry and the log (a new run folder, or ``--resume`` of an
-interrupted one), then the runner's loop; ``fieldste mission`` calls :func:`run_mission`."""
+"""Start-up of a mission: the policy, the rig, telemetry, the robot's single-instance lock and the log (a new run
+folder, or ``--resume`` of an interrupted one), then the runner's loop; ``fieldste mission`` and ``fieldste
+demo`` call :func:`run_mission`.
+
+- **Lock** (:class:`RobotLock`): one mission (or ``--check``) per robot at a time, an ``flock`` on
+  ``<lock_dir>/fieldste-<robot_id>.lock`` (:func:`lock_path`); a second one is refused (exit 7) and says who
+  holds it. Real drivers always lock; sim and hil missions only with ``lock_dir`` set.
+- **Crash pointer** (``--resume-after-crash FILE``): while a mission runs, FILE holds its log path; every ending
+  but a crash removes it. A start that finds FILE resumes that log (the previous process crashed or was killed);
+  the service keeps FILE in its RuntimeDirectory, so a reboot or a stop starts a new mission.
+- **Resume** takes everything that decides the estimate from the log's header, the simulated truth included
+  (:func:`science_from_header`, :func:`truth_from_header`); drivers, telemetry and log settings come from
+  ``--config``.
+"""
 
 from __future__ import annotations
 
 import dataclasses
+import json
+import os
+import tempfile
 import time
-from typing import Any, Callable, Dict, Optional
+from pathlib import Path
+from typing import Any, Callable, Dict, Optional, Tuple
 
 from drivers.interfaces import Clock
+from fieldste.scenarios import Scenario, ScenarioError
 from mission.config import MissionConfig
-from mission.log import MissionLog
+from mission.exits import Interrupted
+from mission.log import LOG_NAME, LogContents, LogError, MissionLog, read_log
 from mission.rig import build_rig
 from mission.runner import MissionResult, MissionRunner, make_mission_policy
+
+DEFAULT_LOCK_DIR = "/run/lock"
+
+
+class RobotLocked(RuntimeError):
+    """Another mission (or ``--check``) holds the robot's lock."""
+
+
+class DriverStartError(RuntimeError):
+    """A driver could not be opened or armed at start-up (nothing moved; exit 3, no restart)."""
+
+
+def describe_run(cfg: MissionConfig) -> str:
+    """Which drivers and which clock a mission runs on, in words (every banner says it)."""
+    kind = cfg.drivers.kind
+    if kind == "real":
+        d = cfg.drivers
+        pose = d.pose.key if d.pose is not None else "?"
+        return (f"REAL drivers (Limo on {d.limo.url}, SCD30 on {d.scd30.url}, pose {pose} over Zenoh), real "
+                f"(monotonic) clock: THE ROBOT WILL MOVE")
+    if kind == "hil":
+        return ("real drivers against device emulators (Limo and SCD30 on ptys, pose over Zenoh on 127.0.0.1), "
+                "real (monotonic) clock; nothing physical moves")
+    return "simulated drivers on a plume world, simulated clock; nothing physical moves"
+
+
+def lock_path(cfg: MissionConfig) -> Optional[Path]:
+    """Where the robot's lock lives, or None when this mission takes none (sim/hil without ``lock_dir``)."""
+    d = cfg.lock_dir
+    if d is None:
+        if cfg.drivers.kind != "real":
+            return None
+        d = DEFAULT_LOCK_DIR if os.path.isdir(DEFAULT_LOCK_DIR) and os.access(DEFAULT_LOCK_DIR, os.W_OK) \
+            else tempfile.gettempdir()
+    return Path(d) / f"fieldste-{cfg.robot_id}.lock"
+
+
+class RobotLock:
+    """An exclusive, non-blocking ``flock`` held while a mission (or a ``--check``) uses the robot. The file
+    says who holds it (pid, what, since); the kernel drops the lock when the process dies."""
+
+    def __init__(self, path: Optional[Path], what: str):
+        self.path, self.what = path, what
+        self._fd: Optional[int] = None
+
+    def acquire(self) -> RobotLock:
+        if self.path is None or self._fd is not None:
+            return self
+        import fcntl
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        fd = os.open(str(self.path), os.O_RDWR | os.O_CREAT, 0o664)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            try:
+                holder = os.read(fd, 512).decode("utf-8", "replace").strip() or "unknown"
+            finally:
+                os.close(fd)
+            raise RobotLocked(f"the robot is in use: {self.path} is locked by {holder}") from None
+        os.ftruncate(fd, 0)
+        os.write(fd, f"pid {os.getpid()}, {self.what}, since {time.strftime('%Y-%m-%d %H:%M:%S')}\n".encode())
+        self._fd = fd
+        return self
+
+    def release(self) -> None:
+        fd, self._fd = self._fd, None
+        if fd is not None:
+            os.close(fd)           # closing drops the flock
+
+    def __enter__(self) -> RobotLock:
+        return self.acquire()
+
+    def __exit__(self, *exc) -> None:
+        self.release()
 
 
 def open_telemetry(cfg: MissionConfig, clock: Clock):
@@ -26,52 +118,219 @@ def open_telemetry(cfg: MissionConfig, clock: Clock):
 
 def science_from_header(cfg: MissionConfig, header: Dict[str, Any]) -> MissionConfig:
     """``cfg`` with what decides the estimate taken from a log header (env, seed, policy, plume, conversion,
-    sampling, step limit), so a resumed mission continues the same search; drivers, telemetry and log may
-    differ (a renamed port after a reboot)."""
+    sampling, step limit, and the simulated scenario's source), so a resumed mission continues the same search;
+    drivers, telemetry and log may differ (a renamed port after a reboot)."""
     from mission.config import mission_config_from_dict
     logged = mission_config_from_dict(header["config"])
+    sim = dataclasses.replace(cfg.drivers.sim, scenario_file=logged.drivers.sim.scenario_file,
+                              scenario_index=logged.drivers.sim.scenario_index)
     return dataclasses.replace(cfg, env=logged.env, seed=logged.seed, policy=logged.policy, plume=logged.plume,
                                conversion=logged.conversion, sampling=logged.sampling,
-                               max_steps=logged.max_steps)
+                               max_steps=logged.max_steps, drivers=dataclasses.replace(cfg.drivers, sim=sim))
+
+
+def truth_from_header(header: Dict[str, Any], where: str) -> Optional[Scenario]:
+    """The simulated scenario the log's header recorded (None for a real mission)."""
+    truth = header.get("truth")
+    if truth is None:
+        return None
+    try:
+        return Scenario.from_mapping(json.loads(truth["scenario"]), where=f"{where}: header truth")
+    except (KeyError, TypeError, ValueError) as exc:
+        raise LogError(f"{where}: header truth is not a scenario ({exc})") from None
+
+
+def _resume_contents(resume_log: str) -> LogContents:
+    try:
+        contents = read_log(resume_log)
+    except LogError as exc:
+        if "first record is not a header" in str(exc):
+            raise LogError(f"{resume_log}: holds no complete header (the mission stopped while starting): there "
+                           f"is nothing to resume; start a new mission with --out "
+                           f"{Path(resume_log).parent} (the folder is reused)") from None
+        raise
+    if contents.finished:
+        raise ValueError(f"{resume_log}: the mission already finished (it has a result record)")
+    return contents
+
+
+def crashed_log(pointer: Path) -> Optional[str]:
+    """The log a crash left behind (``--resume-after-crash``): the pointer's log if it exists and holds a
+    complete header but no result and no ``interrupted`` record; else None (and a stale pointer is removed)."""
+    if not pointer.exists():
+        return None
+    target = pointer.read_text().strip()
+    try:
+        contents = read_log(target)
+    except (LogError, FileNotFoundError, OSError):
+        pointer.unlink()
+        return None
+    if contents.finished or contents.last("interrupted") is not None:
+        pointer.unlink()
+        return None
+    return target
 
 
 def run_mission(cfg: MissionConfig, out_dir: Optional[str] = None, resume_log: Optional[str] = None,
                 progress: Optional[Callable[[str, Dict[str, Any]], None]] = None,
-                crash_after_steps: Optional[int] = None) -> MissionResult:
-    """``fieldste mission``: a new mission in a fresh run folder, or ``resume_log`` continued in place."""
-    import json
-    from pathlib import Path
+                crash_after_steps: Optional[int] = None, crash_pointer: Optional[str] = None,
+                telemetry: Any = None, rig_hook: Optional[Callable[[Any], None]] = None) -> MissionResult:
+    """``fieldste mission``: a new mission in a fresh run folder, or ``resume_log`` continued in place.
 
+    ``crash_pointer``: the ``--resume-after-crash`` file (written with the log path, removed on every ending but
+    a crash). ``telemetry``: an already open :class:`mission.telemetry.Telemetry` (else the config's, if
+    enabled). ``rig_hook(rig)`` is called once the rig is built (the demo's real-time pacing)."""
     from fieldste.config import EnvConfig, from_dict
-    from mission.log import LOG_NAME, read_log
     if resume_log is not None:
-        contents = read_log(resume_log)
-        if contents.finished:
-            raise ValueError(f"{resume_log}: the mission already finished (it has a result record)")
-        cfg = science_from_header(cfg, contents.header)
-        env = from_dict(EnvConfig, contents.header["env"])
-        rp = MissionRunner.resume_point(contents)
+        contents = _resume_contents(resume_log)
+        try:
+            cfg = science_from_header(cfg, contents.header)
+            env = from_dict(EnvConfig, contents.header["env"])
+            scenario = truth_from_header(contents.header, resume_log)
+            rp = MissionRunner.resume_point(contents)
+            start_s = float(contents.records[-1]["t_s"])
+        except (KeyError, TypeError, ScenarioError) as exc:
+            raise LogError(f"{resume_log}: cannot resume: a record lacks a field or has the wrong type "
+                           f"({type(exc).__name__}: {exc})") from None
         policy, info = make_mission_policy(cfg, env)      # a bad model fails here, before any driver opens
-        rig = build_rig(cfg, env, start_pose=rp.last_pose if cfg.drivers.kind != "real" else None,
-                        start_s=float(contents.records[-1]["t_s"]))
+        real = cfg.drivers.kind == "real"
+        rig_args: Tuple[Any, ...] = (cfg, env)
+        rig_kwargs: Dict[str, Any] = {"start_pose": None if real else rp.last_pose, "start_s": start_s,
+                                      "scenario": None if real else scenario}
         log_path = Path(resume_log)
     else:
         env = cfg.env_config()
         rp = None
         policy, info = make_mission_policy(cfg, env)
-        rig = build_rig(cfg, env)
+        rig_args, rig_kwargs = (cfg, env), {}
         folder = Path(out_dir) if out_dir else Path(cfg.log.dir) / f"{cfg.robot_id}-{time.strftime('%Y%m%d-%H%M%S')}"
         log_path = folder / LOG_NAME
-    tel = None
+    lock = RobotLock(lock_path(cfg), f"mission {log_path}")
+    lock.acquire()
+    pointer = Path(crash_pointer) if crash_pointer else None
+    tel = telemetry
+    rig = None
+    crashed = True
     try:
-        tel = open_telemetry(cfg, rig.clock)
+        rig = build_rig(*rig_args, **rig_kwargs)
+        if rig_hook is not None:
+            rig_hook(rig)
+        if tel is None:
+            tel = open_telemetry(cfg, rig.clock)
         with MissionLog(log_path, fsync=cfg.log.fsync, append=resume_log is not None) as log:
+            if pointer is not None:
+                pointer.parent.mkdir(parents=True, exist_ok=True)
+                pointer.write_text(str(log_path.resolve()) + "\n")
             runner = MissionRunner(cfg, rig, log, env=env, policy=policy, policy_info=info, telemetry=tel,
                                    progress=progress, resume=rp, crash_after_steps=crash_after_steps)
-            result = runner.run()
+            try:
+                result = runner.run()
+            except Interrupted as exc:
+                crashed = False
+                exc.log_path = str(log_path)
+                raise
+            except KeyboardInterrupt:
+                crashed = False
+                raise Interrupted(2, str(log_path)) from None
+            except Exception as exc:
+                from drivers.errors import DriverError
+                if not runner.drivers_opened:
+                    crashed = False           # the drivers never opened (exit 3): nothing to resume after
+                    if isinstance(exc, (DriverError, OSError)):
+                        raise DriverStartError(f"{type(exc).__name__}: {exc}") from exc
+                raise
+        crashed = False
     finally:
-        rig.close()
-        if tel is not None:
+        if rig is not None:
+            rig.close()
+        if tel is not None and telemetry is None:
             tel.close()
+        lock.release()
+        if pointer is not None and not crashed and pointer.exists():
+            pointer.unlink()
     (log_path.parent / "summary.json").write_text(json.dumps(result.summary(), indent=1) + "\n")
     return result
+
+
+# ------------------------------------------------------------------------------------------------ the command
+
+
+def add_arguments(p) -> None:
+    p.add_argument("--config", default=None, help="mission config YAML (default: the embedded simulated one)")
+    p.add_argument("--resume", default=None, metavar="LOG", help="continue the interrupted mission of this log")
+    p.add_argument("--check", action="store_true",
+                   help="validate the config, probe each driver (open, read one sample, close) and telemetry; no "
+                        "motion; refused while a mission runs")
+    p.add_argument("--out", default=None, help="run folder (default: <log.dir>/<robot_id>-<time>)")
+    p.add_argument("--yes", action="store_true",
+                   help="do not ask for confirmation before real drivers move the robot (the service unit)")
+    p.add_argument("--resume-after-crash", default=None, metavar="FILE",
+                   help="FILE holds the running mission's log path; if it is there at start (the last run "
+                        "crashed), resume that log instead of starting a new mission (the service unit)")
+
+
+def _err(text: str) -> None:
+    import sys
+    print(f"fieldste mission: {text}", file=sys.stderr)
+
+
+def _confirm(cfg: MissionConfig, yes: bool) -> Optional[int]:
+    """None to go on; else the exit code (refused or declined)."""
+    import sys
+
+    from mission import exits
+    if cfg.drivers.kind != "real" or yes:
+        return None
+    if not sys.stdin.isatty():
+        _err("real drivers move the robot: confirm on a terminal, or pass --yes (the service unit does)")
+        return exits.USAGE
+    answer = input("The robot will move. Type 'yes' to start the mission: ")
+    if answer.strip().lower() != "yes":
+        print("not started")
+        return exits.ABORT
+    return None
+
+
+def run_cli(args) -> int:
+    """``fieldste mission``: the exit code is one of :mod:`mission.exits`."""
+    from drivers.errors import DriverError
+    from mission import exits
+    from mission.config import default_mission_config, load_mission_config
+    from mission.demo import ProgressPrinter
+    cfg = load_mission_config(args.config) if args.config else default_mission_config()
+    if args.check:
+        from mission.check import run_check
+        return run_check(cfg, args.config)
+    resume = args.resume
+    if args.resume_after_crash:
+        if resume is not None:
+            _err("--resume and --resume-after-crash exclude each other")
+            return exits.USAGE
+        resume = crashed_log(Path(args.resume_after_crash))
+        if resume is not None:
+            print(f"resuming the mission the last run left unfinished: {resume}")
+    print(f"fieldste mission: {describe_run(cfg)}")
+    refused = _confirm(cfg, args.yes)
+    if refused is not None:
+        return refused
+    try:
+        with exits.stop_signals():
+            result = run_mission(cfg, out_dir=args.out, resume_log=resume, progress=ProgressPrinter(),
+                                 crash_pointer=args.resume_after_crash)
+    except exits.Interrupted as exc:
+        cfg_arg = f" --config {args.config}" if args.config else ""
+        _err(f"interrupted by {exc.name}: the base was stopped and the log records it; resume with: "
+             f"fieldste mission{cfg_arg} --resume {exc.log_path}")
+        return exc.exit_code
+    except RobotLocked as exc:
+        _err(str(exc))
+        return exits.LOCKED
+    except DriverStartError as exc:
+        _err(f"a driver could not be opened: {exc}")
+        return exits.DRIVER_START
+    except DriverError as exc:
+        _err(f"driver error: {exc}")
+        return exits.CRASH
+    print(json.dumps({"reason": result.reason, "detail": result.detail, "log": result.log_path,
+                      **result.summary()}))
+    return exits.for_result(result.reason, result.success)

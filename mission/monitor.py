@@ -32,6 +32,7 @@ from mission.plot import write_png
 from mission.telemetry import (
     ALIVE,
     PREFIX,
+    TELEMETRY_PORT,
     TOPICS,
     DecisionMsg,
     EstimateMsg,
@@ -48,7 +49,7 @@ from mission.telemetry import (
 
 MAX_TRAJECTORY = 20000          # points kept per robot (oldest dropped)
 MIN_STEP_M = 1e-3               # a pose closer than this to the last trajectory point is not appended
-DEFAULT_CONNECT = "tcp/127.0.0.1:7447"
+DEFAULT_CONNECT = f"tcp/127.0.0.1:{TELEMETRY_PORT}"
 CLEAR = "\x1b[H\x1b[2J"
 
 # ---------------------------------------------------------------------------------------------------------------

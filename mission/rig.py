@@ -98,20 +98,24 @@ def known_plume(cfg: MissionConfig, scenario: Optional[Scenario]) -> Dict[str, f
 
 
 def build_rig(cfg: MissionConfig, env: EnvConfig, start_pose: Optional[Tuple[float, float, float]] = None,
-              start_s: float = 0.0) -> Rig:
+              start_s: float = 0.0, scenario: Optional[Scenario] = None) -> Rig:
     """The drivers for ``cfg.drivers.kind`` (nothing is opened; hil emulators are started). ``start_pose`` and
-    ``start_s`` place the simulated robot and clock where a resumed mission left off."""
+    ``start_s`` place the simulated robot and clock where a resumed mission left off; ``scenario`` is the
+    simulated truth (default: :func:`scenario_for` the config; a resumed mission passes its log's)."""
     kind = cfg.drivers.kind
     if kind == "sim":
-        return _sim_rig(cfg, env, start_pose, start_s)
+        return _sim_rig(cfg, env, start_pose, start_s, scenario)
     if kind == "hil":
-        return _hil_rig(cfg, env, start_pose)
+        return _hil_rig(cfg, env, start_pose, scenario)
     return _real_rig(cfg)
 
 
-def _world(cfg: MissionConfig, env: EnvConfig, start_pose):
+def _world(cfg: MissionConfig, env: EnvConfig, start_pose, scenario: Optional[Scenario] = None):
     from sim.world import PlumeWorld
-    scenario = scenario_for(cfg, env)
+    if scenario is None:
+        scenario = scenario_for(cfg, env)
+    else:
+        scenario.check_inside(env)
     s = cfg.drivers.sim
     world = PlumeWorld(scenario, background_ppm=s.background_ppm, temperature_c=s.temperature_c)
     if start_pose is not None:
@@ -119,10 +123,11 @@ def _world(cfg: MissionConfig, env: EnvConfig, start_pose):
     return scenario, world
 
 
-def _sim_rig(cfg: MissionConfig, env: EnvConfig, start_pose, start_s: float = 0.0) -> Rig:
+def _sim_rig(cfg: MissionConfig, env: EnvConfig, start_pose, start_s: float = 0.0,
+             scenario: Optional[Scenario] = None) -> Rig:
     from sim.clock import SimClock
     from sim.sim_drivers import SimBase, SimGasSensor, SimPoseSource
-    scenario, world = _world(cfg, env, start_pose)
+    scenario, world = _world(cfg, env, start_pose, scenario)
     s = cfg.drivers.sim
     clock = SimClock(start_s=start_s, max_dt_s=0.05)
     base = SimBase(world, clock, max_linear_mps=s.max_linear_mps, max_angular_radps=s.max_angular_radps)
@@ -137,7 +142,7 @@ def _sim_rig(cfg: MissionConfig, env: EnvConfig, start_pose, start_s: float = 0.
     return Rig("sim", clock, base, gas, pose, ident, scenario, world)
 
 
-def _hil_rig(cfg: MissionConfig, env: EnvConfig, start_pose) -> Rig:
+def _hil_rig(cfg: MissionConfig, env: EnvConfig, start_pose, scenario: Optional[Scenario] = None) -> Rig:
     from drivers.limo.driver import LimoBase
     from drivers.scd30.driver import SCD30Sensor
     from drivers.zenoh_pose import ZenohPoseSource
@@ -145,7 +150,7 @@ def _hil_rig(cfg: MissionConfig, env: EnvConfig, start_pose) -> Rig:
     from sim.limo_emulator import LimoEmulator
     from sim.pose_publisher import PosePublisher
     from sim.scd30_emulator import SCD30Emulator, plume_co2_source
-    scenario, world = _world(cfg, env, start_pose)
+    scenario, world = _world(cfg, env, start_pose, scenario)
     h, d = cfg.drivers.hil, cfg.drivers
     clock = MonotonicClock()
     emulators: List[Any] = []

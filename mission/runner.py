@@ -35,6 +35,7 @@ from fieldste.episode import outcome
 from fieldste.filter import ParticleFilter
 from fieldste.policies import Policy, make_policy
 from mission.config import MissionConfig
+from mission.exits import Interrupted
 from mission.failsafe import FailsafeArbiter, FailsafeInputs, Severity, Thresholds, Verdict, safe_heading
 from mission.log import LOG_FORMAT, LogContents, MissionLog, file_sha256, software_version
 from mission.phases import Action, Inputs, MissionState, Phase, Timing, find_transition, step
@@ -101,6 +102,7 @@ class ResumePoint:
     last_pose: Optional[Tuple[float, float, float]]
     decision_ms: List[float]
     log: LogContents
+    pending_decision: Optional[Dict[str, Any]] = None   # a decision without its move record
 
 
 @dataclass
@@ -163,6 +165,7 @@ class MissionRunner:
         self._cmd_lock = threading.Lock()
         self._abort = False
         self._pause = False
+        self.drivers_opened = False
         self.t_start = self.clock.now()
         if cfg.sampling.background == "fixed":
             self.background_ppm = cfg.sampling.background_ppm
@@ -192,8 +195,13 @@ class MissionRunner:
         pose = log.last("pose")
         last_pose = None if pose is None else (pose["x_m"], pose["y_m"], pose["yaw_rad"])
         dec = [r["decision_ms"] for r in log.of("decision") if r.get("decision_ms") is not None]
+        last_dec = log.last("decision")
+        pending = None
+        if (last_dec is not None and last_dec.get("heading_rad") is not None
+                and int(last_dec.get("step", 0)) > len(moves)):
+            pending = last_dec           # decided, then killed before the move record: the move was cut short
         return ResumePoint(meas, len(moves), float(sum(m.get("travelled_m", 0.0) for m in moves)),
-                           None if bg is None else float(bg["background_ppm"]), last_pose, dec, log)
+                           None if bg is None else float(bg["background_ppm"]), last_pose, dec, log, pending)
 
     # --- the loop
 
@@ -210,11 +218,15 @@ class MissionRunner:
         except (DriverError, OSError) as exc:
             self.log.write("startup_failed", self.clock.now(), error=f"{type(exc).__name__}: {exc}")
             raise
+        self.drivers_opened = True
         try:
             self.log.write("drivers_open", self.clock.now(), drivers=self.rig.identities)
             self._log_phase(None, state, "start" if self.resume is None else "resume")
             self._loop()
         except SimulatedCrash:
+            raise
+        except (Interrupted, KeyboardInterrupt) as exc:
+            self._interrupted(exc)
             raise
         except BaseException as exc:
             self._emergency_stop(exc)
@@ -575,6 +587,17 @@ class MissionRunner:
         if self.progress is not None:
             self.progress("result", dataclasses.asdict(self.result))
 
+    def _interrupted(self, exc: BaseException) -> None:
+        """SIGINT / SIGTERM: a zero command first, then the ``interrupted`` record (the log stays resumable)."""
+        self._safe_call("stop", self.rig.base.stop)
+        signame = exc.name if isinstance(exc, Interrupted) else "SIGINT"
+        st = self.state
+        try:
+            self.log.write("interrupted", self.clock.now(), signal=signame, steps=0 if st is None else st.steps,
+                           phase=None if st is None else st.phase.value)
+        except Exception:
+            pass
+
     def _emergency_stop(self, exc: BaseException) -> None:
         try:
             self.rig.base.stop()
@@ -607,12 +630,26 @@ class MissionRunner:
         if rp.background_ppm is not None:
             self.background_ppm = rp.background_ppm
         phase = Phase.SENSE if self.background_ppm is not None else Phase.SETTLE
-        self.log.write("resume", now, measurements_replayed=len(rp.measurements), steps=rp.steps,
-                       travel_m=rp.travel_m, background_ppm=self.background_ppm, phase=phase.value,
+        steps = rp.steps
+        pd = rp.pending_decision
+        if pd is not None:
+            # the move of that decision was under way: close it (the robot is where it stopped), so every decision
+            # has one move and the next decision is a new step, never a duplicate
+            m = rp.measurements[-1] if rp.measurements else None
+            start = None if m is None else [m[0], m[1]]
+            end = None if rp.last_pose is None else [rp.last_pose[0], rp.last_pose[1]]
+            moved = (math.hypot(end[0] - start[0], end[1] - start[1]) if start is not None and end is not None
+                     else 0.0)
+            self.log.write("move", now, step=int(pd["step"]), ok=False, reason="interrupted", start_xy_m=start,
+                           end_xy_m=end, travelled_m=moved, duration_s=None)
+            steps = int(pd["step"])
+            self.travel_m += moved
+        self.log.write("resume", now, measurements_replayed=len(rp.measurements), steps=steps,
+                       travel_m=self.travel_m, background_ppm=self.background_ppm, phase=phase.value,
                        last_pose=None if rp.last_pose is None else list(rp.last_pose),
                        estimate_xyq=list(self.pf.estimate().mean_xyq) if rp.measurements else None,
                        torn_bytes_dropped=self.log.torn_bytes_dropped, log_truncated=rp.log.truncated)
-        return MissionState.initial(now, self.timing, phase=phase, steps=rp.steps)
+        return MissionState.initial(now, self.timing, phase=phase, steps=steps)
 
     # --- telemetry
 

@@ -62,6 +62,8 @@ PREFIX = "fieldste"
 TOPICS = ("phase", "pose", "reading", "estimate", "decision", "health")
 ALIVE = "alive"
 CMD = "cmd"
+TELEMETRY_PORT = 7448   # one port everywhere: the mission listens here, the monitor connects here (the pose
+                        # bridge keeps zenoh's 7447)
 COMMANDS = ("abort", "pause", "resume")
 LEVELS = ("none", "warn", "hold", "stop", "estop")
 BELIEF_POINTS = 64
@@ -429,7 +431,13 @@ def _level_name(level: Any) -> str:
 
 def load_access_control(path: Union[str, Path]) -> Dict[str, Any]:
     """The ``access_control`` block of a zenoh JSON5 config file, as parsed by zenoh itself
-    (``zenoh.Config.from_file``); ValueError if the file does not enable one."""
+    (``zenoh.Config.from_file``); ValueError if the file is missing, is not a zenoh config or does not enable
+    one."""
+    p = Path(path)
+    if not p.exists():
+        raise ValueError(f"{path}: ACL file not found")
+    if not p.is_file():
+        raise ValueError(f"{path}: the ACL file is not a regular file")
     try:
         conf = zenoh.Config.from_file(str(path))
     except zenoh.ZError as exc:
