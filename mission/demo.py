@@ -20,15 +20,20 @@ import math
 import sys
 import time
 from pathlib import Path
-from typing import Any, Dict, Optional, TextIO, Tuple
+from typing import Any, Callable, Dict, Optional, TextIO, Tuple
 
-from fieldste.config import to_dict
+from fieldste.config import ConfigError, to_dict
+from mission import exits
 from mission.config import MissionConfig, default_mission_config, load_mission_config, mission_config_from_dict
+from mission.exits import Interrupted, stop_signals
+from mission.launch import describe_run
 from mission.log import LOG_NAME, MissionLog, read_log
 from mission.plot import mission_picture, write_png
 from mission.rig import build_rig
 from mission.runner import MissionResult, MissionRunner, make_mission_policy
+from mission.telemetry import TELEMETRY_PORT
 
+DEFAULT_TELEMETRY = f"tcp/127.0.0.1:{TELEMETRY_PORT}"
 SUMMARY_KEYS = ("success", "estimate_xyq", "error_m", "steps", "travel_m", "decision_ms_median")
 HIL_MAX_STEPS = 25
 HIL_DEFAULT_SEED = 27   # without --seed (and --config), --hil takes a scenario solved in ~12 steps (about a minute)
@@ -110,14 +115,47 @@ def default_out_dir(cfg: MissionConfig, hil: bool) -> Path:
     return Path(cfg.log.dir) / f"demo-{'hil-' if hil else ''}seed{cfg.seed}-{stamp}"
 
 
+class RealTimePacer:
+    """A simulated-clock listener that holds simulated time to ``factor`` x wall time (1: real time), so a
+    monitor can watch a simulated mission. ``sleep`` and ``wall`` are injectable (tests)."""
+
+    def __init__(self, factor: float, sleep: Callable[[float], None] = time.sleep,
+                 wall: Callable[[], float] = time.monotonic):
+        if not (factor > 0 and math.isfinite(factor)):
+            raise ConfigError(f"--realtime: the speed factor must be > 0, got {factor}")
+        self.factor, self.sleep, self.wall = float(factor), sleep, wall
+        self._origin: Optional[Tuple[float, float]] = None
+
+    def __call__(self, t0: float, t1: float) -> None:
+        if self._origin is None:
+            self._origin = (t0, self.wall())
+        sim0, wall0 = self._origin
+        ahead = wall0 + (t1 - sim0) / self.factor - self.wall()
+        if ahead > 0:
+            self.sleep(ahead)
+
+
+def _refuse_real(cfg: MissionConfig, config: Optional[str]) -> None:
+    if cfg.drivers.kind == "real":
+        raise ConfigError(f"{config or 'the config'}: drivers.kind is real: the demo runs simulated drivers (or, with "
+                          f"--hil, the real drivers against emulators) and never a robot; run the robot with "
+                          f"`fieldste mission --config {config or 'FILE'}`")
+
+
 def run_demo(hil: bool = False, seed: Optional[int] = None, out: Optional[str] = None,
              config: Optional[str] = None, max_steps: Optional[int] = None, stream: Optional[TextIO] = None,
-             cfg: Optional[MissionConfig] = None) -> Tuple[MissionResult, Path]:
-    """Run the demo mission; returns the result and the run folder."""
+             cfg: Optional[MissionConfig] = None, telemetry: Optional[str] = None,
+             realtime: Optional[float] = None) -> Tuple[MissionResult, Path]:
+    """Run the demo mission; returns the result and the run folder. ``telemetry``: a Zenoh endpoint the demo
+    listens on and publishes telemetry to (``fieldste monitor --connect`` it); ``realtime``: simulated seconds
+    per wall second (1: real time) for a simulated clock."""
+    if max_steps is not None and max_steps < 1:
+        raise ConfigError(f"--max-steps must be >= 1, got {max_steps}")
     if cfg is None:
         cfg = load_mission_config(config) if config else default_mission_config()
         if hil and seed is None and not config:
             seed = HIL_DEFAULT_SEED
+    _refuse_real(cfg, config)
     if seed is not None:
         cfg = dataclasses.replace(cfg, seed=int(seed))
     if hil:
@@ -126,30 +164,59 @@ def run_demo(hil: bool = False, seed: Optional[int] = None, out: Optional[str] =
         cfg = dataclasses.replace(cfg, max_steps=int(max_steps))
     env = cfg.env_config()
     out_dir = Path(out) if out else default_out_dir(cfg, hil)
+    if (out_dir / LOG_NAME).exists() and (out_dir / LOG_NAME).stat().st_size > 0:
+        raise ConfigError(f"run folder {out_dir} already holds a mission log: choose another --out")
+    if realtime is not None and cfg.drivers.kind != "sim":
+        raise ConfigError("--realtime paces a simulated clock; --hil already runs in real time")
     pr = ProgressPrinter(stream)
-    kind = cfg.drivers.kind
     if hil:
-        pr._p(f"fieldste demo --hil: real drivers against the emulators (Limo and SCD30 on ptys, pose over Zenoh "
-              f"on 127.0.0.1, multicast off), in REAL time; shortened: settle {cfg.sampling.settle_s:g} s, "
-              f"recovery {cfg.sampling.recovery_s:g} s, SCD30 tau63 {cfg.drivers.hil.scd30_tau63_s:g} s at its "
-              f"{cfg.drivers.hil.scd30_interval_s} s interval, faster moves, at most {env.max_steps} steps; "
-              f"seed {cfg.seed}.")
+        pr._p(f"fieldste demo --hil: {describe_run(cfg)}, multicast off; shortened: settle "
+              f"{cfg.sampling.settle_s:g} s, recovery {cfg.sampling.recovery_s:g} s, SCD30 tau63 "
+              f"{cfg.drivers.hil.scd30_tau63_s:g} s at its {cfg.drivers.hil.scd30_interval_s} s interval, faster "
+              f"moves, at most {env.max_steps} steps; seed {cfg.seed}.")
     else:
+        pace = ("as fast as it computes" if realtime is None else
+                f"paced at {realtime:g} x real time" if realtime != 1 else "paced in real time")
         pr._p(f"fieldste demo: {env.name} set-up ({env.area_m[0]:g} m x {env.area_m[1]:g} m, {env.step_m:g} m "
-              f"steps), {kind} drivers, simulated clock, policy {cfg.policy.name}, seed {cfg.seed}; settle "
+              f"steps); {describe_run(cfg)}, {pace}; policy {cfg.policy.name}, seed {cfg.seed}; settle "
               f"{cfg.sampling.settle_s:g} s, recovery {cfg.sampling.recovery_s:g} s (simulated time).")
     policy, info = make_mission_policy(cfg, env)       # a bad ONNX model fails here, before any driver opens
     rig = build_rig(cfg, env)
+    if realtime is not None:
+        rig.clock.add_listener(RealTimePacer(realtime))  # type: ignore[attr-defined]
+    tel = None
+    if telemetry is not None:
+        from drivers.zenoh_session import ZenohSessionConfig
+        from mission.telemetry import Telemetry
+        try:
+            tel = Telemetry(ZenohSessionConfig(listen=(telemetry,)), cfg.robot_id, clock=rig.clock)
+        except BaseException:
+            rig.close()
+            raise
+        pr._p(f"telemetry on {telemetry} as robot {cfg.robot_id}: watch with `fieldste monitor --connect "
+              f"{telemetry.replace('0.0.0.0', '127.0.0.1')}`")
     if rig.scenario is not None:
         sc = rig.scenario
         pr._p(f"true source ({sc.source_xy_m[0]:.2f}, {sc.source_xy_m[1]:.2f}) q {sc.q_mg_s:.1f} mg/s; start "
               f"({sc.start_xy_m[0]:.2f}, {sc.start_xy_m[1]:.2f}); wind {sc.V_m_s:.2f} m/s from chi "
               f"{sc.chi_deg:.0f} deg")
-    with MissionLog(out_dir / LOG_NAME, fsync=cfg.log.fsync) as log:
-        runner = MissionRunner(cfg, rig, log, env=env, policy=policy, policy_info=info, progress=pr)
-        t0 = time.monotonic()
-        result = runner.run()
-        wall = time.monotonic() - t0
+    try:
+        with MissionLog(out_dir / LOG_NAME, fsync=cfg.log.fsync) as log:
+            runner = MissionRunner(cfg, rig, log, env=env, policy=policy, policy_info=info, progress=pr,
+                                   telemetry=tel)
+            t0 = time.monotonic()
+            try:
+                result = runner.run()
+            except Interrupted as exc:
+                exc.log_path = str(out_dir / LOG_NAME)
+                raise
+            except KeyboardInterrupt:
+                raise Interrupted(2, str(out_dir / LOG_NAME)) from None
+            wall = time.monotonic() - t0
+    finally:
+        rig.close()
+        if tel is not None:
+            tel.close()
     sp, pp = write_outputs(out_dir, result, runner)
     ex, ey, q = result.estimate_xyq
     err = "-" if result.error_m is None else f"{result.error_m:.2f} m"
@@ -168,13 +235,26 @@ def add_arguments(p) -> None:
     p.add_argument("--seed", type=int, default=None, help="scenario and filter seed (default: the config's)")
     p.add_argument("--out", default=None, help="run folder (default: runs/demo-...)")
     p.add_argument("--config", default=None, help="mission config YAML (default: the embedded one)")
-    p.add_argument("--max-steps", type=int, default=None, help="override the step limit")
+    p.add_argument("--max-steps", type=int, default=None, help="override the step limit (>= 1)")
+    p.add_argument("--telemetry", default=None, metavar="ENDPOINT", nargs="?", const=DEFAULT_TELEMETRY,
+                   help=f"publish telemetry, listening on ENDPOINT (default {DEFAULT_TELEMETRY}), for "
+                        f"`fieldste monitor`; use with --realtime")
+    p.add_argument("--realtime", default=None, metavar="FACTOR", type=float, nargs="?", const=1.0,
+                   help="pace the simulated clock at FACTOR x real time (default 1) so a monitor can follow")
 
 
 def run_cli(args) -> int:
-    result, _ = run_demo(hil=args.hil, seed=args.seed, out=args.out, config=args.config,
-                         max_steps=args.max_steps)
-    return 0
+    """``fieldste demo``; the exit code is one of :mod:`mission.exits` (0 only for a normal ending that found
+    the source)."""
+    try:
+        with stop_signals():
+            result, _ = run_demo(hil=args.hil, seed=args.seed, out=args.out, config=args.config,
+                                 max_steps=args.max_steps, telemetry=args.telemetry, realtime=args.realtime)
+    except Interrupted as exc:
+        sys.stderr.write(f"fieldste demo: interrupted by {exc.name}: the base was stopped and the log records it; "
+                         f"resume with: fieldste mission --resume {exc.log_path}\n")
+        return exc.exit_code
+    return exits.for_result(result.reason, result.success)
 
 
 __all__ = ["run_demo", "hil_config", "override", "SUMMARY_KEYS", "write_outputs"]

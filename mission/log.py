@@ -31,6 +31,23 @@ class LogError(ValueError):
     """A mission log that cannot be read (names the file and line)."""
 
 
+class LogExists(LogError):
+    """A new mission's log path already holds a mission log."""
+
+    def __init__(self, path: Path):
+        super().__init__(f"mission log {path} already exists; continue it with `fieldste mission --resume {path}` "
+                         f"or choose another run folder")
+        self.path = path
+
+
+def _has_complete_record(path: Path) -> bool:
+    with open(path, "rb") as f:
+        for line in f:
+            if line.endswith(b"\n") and _is_record(line):
+                return True
+    return False
+
+
 def software_version() -> str:
     try:
         from importlib.metadata import version
@@ -86,9 +103,15 @@ class MissionLog:
         if self._f is not None:
             return self
         self.path.parent.mkdir(parents=True, exist_ok=True)
+        if self.path.exists() and not self.path.is_file():
+            raise LogError(f"mission log {self.path} is not a regular file")
         if not self.append and self.path.exists() and self.path.stat().st_size > 0:
-            raise LogError(f"mission log {self.path} already exists; resume it (--resume) or choose another "
-                                  f"run folder")
+            if _has_complete_record(self.path):
+                raise LogExists(self.path)
+            # only a torn first record (a crash while the header was written): nothing was committed, reuse it
+            self.torn_bytes_dropped = self.path.stat().st_size
+            with open(self.path, "r+b") as f:
+                f.truncate(0)
         if self.path.exists():
             data = self.path.read_bytes()
             if data and not data.endswith(b"\n"):

@@ -6,6 +6,7 @@ import json
 
 import pytest
 
+from mission import exits
 from mission.cli import main
 from mission.demo import SUMMARY_KEYS
 from mission.log import read_log
@@ -47,7 +48,8 @@ def test_demo_prints_a_line_per_step_and_the_result(demo_run, capsys):
 
 def test_demo_refuses_to_overwrite_a_run_folder(demo_run, capsys):
     assert main(["demo", "--out", str(demo_run[1])]) == 2
-    assert "already exists" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "already holds a mission log: choose another --out" in err and "--resume" not in err
 
 
 def test_replay_cli_reports_match(demo_run, capsys):
@@ -99,9 +101,11 @@ def test_mission_runs_and_resume_of_a_finished_log_is_refused(tmp_path, capsys):
 @pytest.mark.timeout(120)
 def test_demo_hil_runs_the_real_drivers_on_the_emulators_and_says_it_is_shortened(tmp_path, capsys):
     out = tmp_path / "hil"
-    assert main(["demo", "--hil", "--max-steps", "1", "--seed", "27", "--out", str(out)]) == 0
+    # one step cannot find the source: the demo says so with its exit code (8, missed), not 0
+    assert main(["demo", "--hil", "--max-steps", "1", "--seed", "27", "--out", str(out)]) == exits.MISSED
     text = capsys.readouterr().out
-    assert "REAL time; shortened" in text and "127.0.0.1" in text
+    assert "real drivers against device emulators" in text and "real (monotonic) clock" in text
+    assert "shortened" in text and "127.0.0.1" in text
     summary = json.loads((out / "summary.json").read_text())
     assert tuple(summary) == SUMMARY_KEYS and summary["steps"] == 1
     log = read_log(out / "mission.jsonl")
