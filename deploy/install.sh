@@ -23,7 +23,7 @@ STATE_DIR=/var/lib/fieldste
 UDEV_RULES=/etc/udev/rules.d/99-fieldste.rules
 UNIT_NAME=fieldste.service
 UNIT_PATH=/etc/systemd/system/$UNIT_NAME
-CONFIGS=(lab-limo.yaml sim.yaml zenoh-monitor-acl.json5)
+CONFIGS=(lab-limo.yaml sim.yaml zenoh-monitor-acl.json5 zenoh-bridge-ros2dds.json5)
 # Newest wheels for cp38 on aarch64 (newer eclipse-zenoh ships cp39-abi3 only; onnxruntime-gpu has no aarch64
 # wheel on PyPI). The markers keep the pins off a newer Python.
 PINS=('onnxruntime==1.16.3; python_version < "3.9"' 'eclipse-zenoh==1.5.1; python_version < "3.9"')
@@ -68,8 +68,11 @@ while [ $# -gt 0 ]; do
     shift
 done
 
-case "$PREFIX" in /*) ;; *) die "--prefix must be an absolute path, got '$PREFIX'" ;; esac
-case "$CONF_DIR" in /*) ;; *) die "--config-dir must be an absolute path, got '$CONF_DIR'" ;; esac
+# Paths go into the unit file and into commands: absolute, and only characters that mean nothing to a shell,
+# sed or systemd (letters, digits, / . _ + -), so a crafted value can never become a command.
+SAFE_PATH='^/[A-Za-z0-9._+/-]*$'
+[[ "$PREFIX" =~ $SAFE_PATH ]] || die "--prefix must be an absolute path of letters, digits and / . _ + -, got '$PREFIX'"
+[[ "$CONF_DIR" =~ $SAFE_PATH ]] || die "--config-dir must be an absolute path of letters, digits and / . _ + -, got '$CONF_DIR'"
 [[ "$SVC_USER" =~ ^[a-z_][a-z0-9_-]{0,30}$ ]] || die "--user '$SVC_USER' is not a valid user name"
 PREFIX=${PREFIX%/}
 CONF_DIR=${CONF_DIR%/}
@@ -275,8 +278,11 @@ done
 
 # --------------------------------------------------------------------------------------------------- 8. systemd
 say "--- 8. systemd unit $UNIT_PATH"
-unit=$(sed -e "s|@PREFIX@|$PREFIX|g" -e "s|@USER@|$SVC_USER|g" -e "s|@CONFDIR@|$CONF_DIR|g" \
-    "$SCRIPT_DIR/fieldste.service")
+# Plain text substitution (no sed program built from the values); the quotes keep each value literal.
+unit=$(<"$SCRIPT_DIR/fieldste.service")
+unit=${unit//@PREFIX@/"$PREFIX"}
+unit=${unit//@USER@/"$SVC_USER"}
+unit=${unit//@CONFDIR@/"$CONF_DIR"}
 if write_file "$UNIT_PATH" 0644 "$unit"; then
     run systemctl daemon-reload
 fi

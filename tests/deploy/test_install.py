@@ -15,6 +15,7 @@ import pytest
 import zenoh
 
 from drivers.zenoh_session import ZenohSessionConfig, free_tcp_port, open_session, tcp_endpoint
+from mission import exits
 from mission.monitor import Monitor
 from mission.telemetry import Telemetry
 from tests.waiting import wait_until
@@ -147,13 +148,73 @@ def test_udev_rules_give_limo_and_scd30_stable_names_for_dialout():
     assert any('KERNEL=="ttyTHS0"' in ln for ln in rules)
 
 
-def test_unit_runs_the_mission_as_a_non_root_user_and_restarts_on_failure():
+def _unit_keys() -> dict:
     text = (DEPLOY / "fieldste.service").read_text()
-    keys = dict(ln.split("=", 1) for ln in text.splitlines() if "=" in ln and not ln.startswith("#"))
-    assert keys["ExecStart"] == "@PREFIX@/venv/bin/fieldste mission --config @CONFDIR@/lab-limo.yaml"
+    return dict(ln.split("=", 1) for ln in text.splitlines() if "=" in ln and not ln.startswith("#"))
+
+
+def test_unit_runs_the_mission_as_a_non_root_user_and_restarts_only_after_a_crash():
+    keys = _unit_keys()
+    assert keys["ExecStart"] == ("@PREFIX@/venv/bin/fieldste mission --config @CONFDIR@/lab-limo.yaml --yes "
+                                 "--resume-after-crash /run/fieldste/current")
     assert keys["User"] == "@USER@" and keys["SupplementaryGroups"] == "dialout"
     assert keys["Restart"] == "on-failure" and float(keys["RestartSec"]) > 0
     assert "network-online.target" in keys["After"] and keys["WantedBy"] == "multi-user.target"
+    assert keys["RuntimeDirectory"] == "fieldste" and keys["RuntimeDirectoryPreserve"] == "restart"
+    assert keys["KillSignal"] == "SIGINT"
+
+
+def test_every_ending_but_a_crash_is_kept_from_restarting():
+    prevent = {int(c) for c in _unit_keys()["RestartPreventExitStatus"].split()}
+    assert prevent == set(exits.no_restart_codes())
+    for reason in ("abort", "failsafe", "estop"):
+        assert exits.for_result(reason, None) in prevent
+    assert {exits.INTERRUPTED, exits.TERMINATED, exits.LOCKED, exits.USAGE, exits.DRIVER_START} <= prevent
+    assert exits.CRASH not in prevent and exits.OK not in prevent      # on-failure: 0 never restarts anyway
+
+
+def test_the_filled_in_unit_passes_systemd_analyze_verify(tmp_path):
+    if shutil.which("systemd-analyze") is None:
+        pytest.skip("systemd-analyze is not installed")
+    exe = ROOT / ".venv" / "bin" / "fieldste"
+    if not exe.exists():
+        found = shutil.which("fieldste")
+        if found is None:
+            pytest.skip("no fieldste executable to point ExecStart at")
+        exe = Path(found)
+    (tmp_path / "venv" / "bin").mkdir(parents=True)
+    (tmp_path / "venv" / "bin" / "fieldste").symlink_to(exe)
+    unit = (DEPLOY / "fieldste.service").read_text().replace("@PREFIX@", str(tmp_path))
+    unit = unit.replace("@USER@", "fieldste").replace("@CONFDIR@", str(tmp_path))
+    path = tmp_path / "fieldste.service"
+    path.write_text(unit)
+    out = subprocess.run(["systemd-analyze", "verify", str(path)], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0 and out.stderr.strip() == "", out.stderr
+    # the check is real: an unknown key or a bad exit status is reported
+    path.write_text(unit.replace("RestartSec=5", "RestartSec=5\nRestartPreventExitStatus=2 x"))
+    bad = subprocess.run(["systemd-analyze", "verify", str(path)], capture_output=True, text=True, timeout=60)
+    assert "Failed to parse" in bad.stderr
+
+
+def test_a_prefix_that_would_inject_a_command_is_refused_even_in_a_dry_run(tmp_path):
+    marker = tmp_path / "pwned"
+    for bad in (f"/x|g;e touch {marker};#", f"/opt/$(touch {marker})", "/opt/fs&x", "/opt/a b",
+                f"/opt/x\nExecStartPre=/bin/touch {marker}"):
+        out = dry_run("--prefix", bad)
+        assert out.returncode == 2 and "--prefix must be an absolute path" in out.stderr, bad
+        out = dry_run("--config-dir", bad)
+        assert out.returncode == 2 and "--config-dir must be an absolute path" in out.stderr, bad
+    assert not marker.exists()
+
+
+def test_the_pose_bridge_listens_on_the_loopback_only():
+    conf = zenoh.Config.from_file(str(DEPLOY / "zenoh-bridge-ros2dds.json5"))
+    assert json.loads(conf.get_json("listen/endpoints")) == ["tcp/127.0.0.1:7447"]
+    assert json.loads(conf.get_json("scouting/multicast/enabled")) is False
+    plugin = json.loads(conf.get_json("plugins/ros2dds"))
+    assert plugin["ros_localhost_only"] is True and plugin["allow"] == {"publishers": ["/Odometry"]}
+    lab = (DEPLOY / "lab-limo.yaml").read_text()
+    assert "connect: [tcp/127.0.0.1:7447]" in lab
 
 
 # ---------------------------------------------------------------------------------------------------------------
