@@ -108,7 +108,13 @@ def from_dict(cls: Type[T], data: Any, path: str = "") -> T:
                 raise ConfigError(f"{sub}: missing required key")
             continue
         kwargs[name] = _convert(data[name], hints[name], sub, dict(f.metadata))
-    obj = cls(**kwargs)
+    try:
+        obj = cls(**kwargs)
+    except ConfigError as exc:          # a class that validates itself names itself: name the key instead
+        msg = str(exc)
+        if path and msg.startswith(cls.__name__):
+            raise ConfigError(path + msg[len(cls.__name__):]) from None
+        raise
     post = getattr(obj, "validate", None)
     if post is not None:
         post(path)

@@ -130,17 +130,26 @@ def evaluate(env: str, policy: str, scenarios: Sequence[Scenario], seed: int, wo
     else:
         pool = ProcessPoolExecutor(max_workers=workers)
         mapped = pool.map(_run_chunk, chunks)
+    interrupted = False
     try:
         for rs in mapped:
             results.extend(rs)
             succ += sum(r["success"] for r in rs)
             if progress:
                 _progress(len(results), len(items), t0, succ)
+    except KeyboardInterrupt:           # Ctrl-C: keep what finished, clearly marked as partial
+        interrupted = True
+        if progress:
+            sys.stderr.write("\n")
     finally:
         if pool is not None:
-            pool.shutdown()
+            pool.shutdown(wait=not interrupted)
     results.sort(key=lambda r: r["index"])
-    return summarise(env, policy, seed, results)
+    summary = summarise(env, policy, seed, results)
+    if interrupted:
+        summary["interrupted"] = True
+        summary["episodes_requested"] = len(items)
+    return summary
 
 
 def summarise(env: str, policy: str, seed: int, results: List[Dict]) -> Dict:

@@ -74,10 +74,16 @@ def _evaluate_run(args: argparse.Namespace) -> int:
                        progress=not args.no_progress)
     if args.scenarios:
         summary["scenarios_file"] = args.scenarios
-    print(format_table(summary))
+    if summary["episodes"]:
+        print(format_table(summary))
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(summary, indent=1) + "\n")
+    if summary.get("interrupted"):
+        print(f"fieldste evaluate: interrupted after {summary['episodes']} of {summary['episodes_requested']} "
+              f"episodes; the table covers those" + (f", and {args.json} holds them, marked \"interrupted\": true"
+                                                    if args.json else ""), file=sys.stderr)
+        return 130
     return 0
 
 

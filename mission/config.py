@@ -139,11 +139,16 @@ class LimoConfig:
 class SCD30Config:
     url: Optional[str] = None
     interval_s: int = rng_field(2, lo=2, hi=1800)
-    pressure_mbar: int = rng_field(0, lo=0, hi=1400)
+    pressure_mbar: int = rng_field(0, lo=0, hi=1400, doc="ambient pressure compensation: 700-1400 mbar, 0 for none")
     response_timeout_s: float = rng_field(0.2, lo=0.01, hi=10.0)
     open_timeout_s: float = rng_field(3.0, lo=0.01, hi=60.0)
     retries: int = rng_field(2, lo=0, hi=20)
     poll_s: float = rng_field(0.1, lo=0.001, hi=10.0)
+
+    def validate(self, path: str) -> None:
+        if self.pressure_mbar != 0 and not 700 <= self.pressure_mbar <= 1400:
+            raise ConfigError(f"{path + '.' if path else ''}pressure_mbar: {self.pressure_mbar} is out of range; the "
+                              f"SCD30 takes 700-1400 mbar, or 0 for no pressure compensation")
 
 
 @dataclass(frozen=True)

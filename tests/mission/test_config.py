@@ -87,3 +87,17 @@ def test_config_file_errors_name_the_file(tmp_path):
     p.write_text("seed: -3\n")
     with pytest.raises(ConfigError, match=r"bad.yaml: seed: -3 is out of range"):
         load_mission_config(p)
+
+
+def test_a_self_validating_section_is_named_by_its_key_not_its_class():
+    with pytest.raises(ConfigError, match=r"^motion: min_linear_mps 0.5 > max_linear_mps 0.3$"):
+        mission_config_from_dict({"motion": {"min_linear_mps": 0.5, "max_linear_mps": 0.3}})
+
+
+@pytest.mark.parametrize("p", [1, 699, 1401])
+def test_scd30_pressure_outside_the_sensors_range_names_the_key(p):
+    with pytest.raises(ConfigError, match=r"^drivers.scd30.pressure_mbar: .* out of range"):
+        mission_config_from_dict({"drivers": {"scd30": {"pressure_mbar": p}}})
+    for ok in (0, 700, 1013, 1400):
+        assert mission_config_from_dict({"drivers": {"scd30": {"pressure_mbar": ok}}}).drivers.scd30.pressure_mbar \
+            == ok

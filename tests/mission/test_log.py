@@ -97,3 +97,32 @@ def test_appending_keeps_a_complete_record_that_lost_only_its_newline(tmp_path):
     with MissionLog(p, append=True) as log:
         log.write("resume", 2.0)
     assert [r["type"] for r in read_log(p).records] == ["header", "sample", "resume"]
+
+
+def test_close_closes_the_file_and_fsyncs_only_when_configured(tmp_path, monkeypatch):
+    import os
+
+    import mission.log as mlog
+    synced = []
+    real_fsync = os.fsync
+
+    def spy(fd):
+        synced.append(fd)
+        real_fsync(fd)
+    monkeypatch.setattr(mlog.os, "fsync", spy)
+    for fsync, expected in ((False, 0), (True, 2)):       # with fsync: one for the record, one at close
+        synced.clear()
+        log = MissionLog(tmp_path / f"{fsync}.jsonl", fsync=fsync).open()
+        f = log._f
+        log.write("header", 0.0, format=LOG_FORMAT)
+        log.close()
+        assert f.closed and not log.is_open and len(synced) == expected
+        log.close()                                           # idempotent
+        with pytest.raises(LogError, match="after close"):
+            log.write("x", 1.0)
+
+
+def test_a_log_path_that_is_a_folder_is_refused_clearly(tmp_path):
+    (tmp_path / "mission.jsonl").mkdir()
+    with pytest.raises(LogError, match="is not a regular file"):
+        MissionLog(tmp_path / "mission.jsonl").open()

@@ -440,3 +440,16 @@ def test_abort_reaches_a_running_move_within_one_control_tick(tmp_path):
     cmd = log.of("command")[-1]
     mv = log.of("move")[-1]
     assert mv["reason"] == "abort" and 0.0 <= mv["t_s"] - cmd["t_s"] <= 1.0 / cfg.motion.control_hz + 0.051
+
+
+def test_settle_lasts_settle_s_when_the_mission_clock_starts_late(tmp_path):
+    cfg = cfg_for(0, max_steps=2)
+    env = cfg.env_config()
+    rig = build_rig(cfg, env, start_s=5000.0)
+    with MissionLog(tmp_path / LOG_NAME) as log:
+        MissionRunner(cfg, rig, log, env=env).run()
+    log = read_log(tmp_path / LOG_NAME)
+    settled = [r for r in log.of("phase") if r["event"] == "settled"][0]
+    assert settled["t_s"] - 5000.0 == pytest.approx(240.0, abs=2.1)     # within one sensor interval
+    assert settled["t_s"] >= 5240.0 - 1e-9
+    assert log.of("measurement")[0]["t_s"] >= 5245.0

@@ -196,3 +196,13 @@ def test_table_renders_every_row_as_markdown():
         assert row.guard.__doc__ in md
     assert RESUME in md
     assert sum(1 for line in md.splitlines() if line[:2] == "| " and line[2].isdigit()) == len(TABLE)
+
+
+@pytest.mark.parametrize("t0", [1000.0, 123456.7])
+def test_settle_lasts_settle_s_on_a_clock_that_does_not_start_at_zero(t0):
+    # the robot's monotonic clock, or a resumed mission, starts anywhere: SETTLE is counted from its own start
+    s = MissionState.initial(t0, TIMING)
+    s2, t, _ = run_ticks(s, t0, t0 + 300.0, Inputs(background_ready=True))
+    assert s2.phase is Phase.SENSE and t == pytest.approx(t0 + 240.0)
+    early, _ = step(s, t0 + 239.9, Inputs(background_ready=True))
+    assert early.phase is Phase.SETTLE
