@@ -211,6 +211,16 @@ class Monitor:
     def snapshot(self) -> Dict[str, RobotView]:
         return self.model.snapshot()
 
+    def connected(self) -> bool:
+        """Whether the session reaches any other zenoh node (peer or router) now."""
+        sess = self._session
+        if sess is None:
+            return False
+        try:
+            return bool(list(sess.info.peers_zid()) or list(sess.info.routers_zid()))
+        except Exception:
+            return False
+
     def close(self) -> None:
         """Undeclare the subscribers; close the session if this object opened it. Idempotent."""
         subs, self._subs = self._subs, []
@@ -430,7 +440,11 @@ def run(args: argparse.Namespace, clock: Optional[Clock] = None) -> int:
             while not args.once:
                 now = clk.now()
                 views = mon.snapshot()
-                sys.stdout.write(CLEAR + render_snapshot(views, now) + f"(Ctrl-C to quit; {cfg.describe()})\n")
+                reach = "" if mon.connected() or not connect else (
+                    f"NOT CONNECTED: nothing answers at {', '.join(connect)} (is the mission running, with "
+                    f"telemetry on that endpoint?)\n")
+                sys.stdout.write(CLEAR + render_snapshot(views, now) + reach +
+                                 f"(Ctrl-C to quit; {cfg.describe()})\n")
                 sys.stdout.flush()
                 if args.png:
                     write_map_png(views, args.png)
@@ -442,6 +456,9 @@ def run(args: argparse.Namespace, clock: Optional[Clock] = None) -> int:
             return 0
         views = mon.snapshot()
         sys.stdout.write(render_snapshot(views, clk.now()))
+        if connect and not mon.connected():
+            print(f"fieldste monitor: could not reach {', '.join(connect)}: nothing answers there (is the mission "
+                  f"running, with telemetry on that endpoint?)", file=sys.stderr)
         if args.png:
             print(f"map written to {write_map_png(views, args.png)}")
         return 0 if views else 1

@@ -349,3 +349,56 @@ def test_evaluate_interrupted_keeps_the_finished_episodes_clearly_marked(tmp_pat
     assert summary["interrupted"] is True and summary["episodes_requested"] == 400
     assert 0 < summary["episodes"] < 400 == summary["episodes_requested"]
     assert len(summary["episodes_detail"]) == summary["episodes"]
+
+
+# ------------------------------------------------------------------------------------------------ demo + monitor
+
+
+def test_the_pacer_holds_simulated_time_to_the_speed_factor():
+    from mission.demo import RealTimePacer
+    wall = [100.0]
+    slept = []
+
+    def sleep(dt):
+        slept.append(dt)
+        wall[0] += dt
+    pacer = RealTimePacer(10.0, sleep=sleep, wall=lambda: wall[0])
+    pacer(50.0, 50.5)                       # 0.5 simulated s at 10 x: 0.05 wall s
+    pacer(50.5, 51.0)
+    assert sum(slept) == pytest.approx(0.1) and wall[0] == pytest.approx(100.1)
+    wall[0] += 1.0                          # the computation itself took longer: no sleep to catch up
+    pacer(51.0, 52.0)
+    assert len(slept) == 2
+    with pytest.raises(ConfigError, match="speed factor must be > 0"):
+        RealTimePacer(0.0)
+
+
+def test_a_monitor_watches_the_demo_with_telemetry_and_real_time_pacing(tmp_path, capsys):
+    import threading
+
+    from drivers.zenoh_session import ZenohSessionConfig, free_tcp_port, tcp_endpoint
+    from mission.demo import run_demo
+    from mission.monitor import Monitor
+    from tests.waiting import wait_until
+    ep = tcp_endpoint(free_tcp_port())
+    box = {}
+
+    def demo():
+        box["result"] = run_demo(out=str(tmp_path / "d"), telemetry=ep, realtime=60.0, max_steps=3,
+                                 stream=open(os.devnull, "w"))
+    t0 = time.monotonic()
+    th = threading.Thread(target=demo)
+    th.start()
+    try:
+        with Monitor(ZenohSessionConfig(connect=(ep,)), robot="*") as mon:
+            assert wait_until(lambda: "sim1" in mon.snapshot() and mon.snapshot()["sim1"].phase is not None,
+                              timeout_s=20.0)
+            assert wait_until(lambda: mon.snapshot()["sim1"].phase.phase == "TERMINATE", timeout_s=30.0)
+            view = mon.snapshot()["sim1"]
+    finally:
+        th.join(60)
+    result, _ = box["result"]
+    wall = time.monotonic() - t0
+    sim_s = read_log(tmp_path / "d" / LOG_NAME).records[-1]["t_s"]
+    assert result.steps == 3 and view.phase.reason == "step_limit"
+    assert wall >= sim_s / 60.0 * 0.9             # paced: the mission took its simulated time / 60 at least

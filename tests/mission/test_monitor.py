@@ -230,3 +230,17 @@ def test_monitor_once_with_no_robot_in_sight_exits_1(capsys):
 def test_monitor_rejects_a_wildcard_robot_id(capsys):
     assert main(["monitor", "--robot", "a/b", "--once", "--duration", "0"]) == 2
     assert "robot id 'a/b'" in capsys.readouterr().err
+
+
+def test_monitor_says_when_it_cannot_reach_its_endpoint(capsys):
+    ep = tcp_endpoint(free_tcp_port())                  # nothing listens there
+    rc = main(["monitor", "--connect", ep, "--once", "--duration", "0.3"])
+    err = capsys.readouterr().err
+    assert rc == 1 and f"could not reach {ep}: nothing answers there" in err
+
+
+def test_the_monitor_default_is_the_one_telemetry_port():
+    from mission.demo import DEFAULT_TELEMETRY
+    from mission.monitor import DEFAULT_CONNECT
+    from mission.telemetry import TELEMETRY_PORT
+    assert TELEMETRY_PORT == 7448 and DEFAULT_CONNECT.endswith(":7448") and DEFAULT_TELEMETRY == DEFAULT_CONNECT
