@@ -22,7 +22,8 @@ from mission.foxglove import CHANNELS, FRAME_ID, json_schema, topic_for  # noqa:
 from mission.log import LOG_NAME, MissionLog, read_log  # noqa: E402
 from mission.mcap_export import RECORD_CHANNELS, export_mcap  # noqa: E402
 from mission.replay import filter_from_log  # noqa: E402
-from mission.runner import MissionRunner, build_rig  # noqa: E402
+from mission.rig import build_rig  # noqa: E402
+from mission.runner import MissionRunner  # noqa: E402
 from tests.mission.foxglove_schemas import decoder_for, warm_foxglove_runtime  # noqa: E402
 
 ROBOT = "sim3"

@@ -13,7 +13,9 @@ from drivers.zenoh_session import free_tcp_port, loopback_pair, open_session
 from fieldste.config import ConfigError, from_dict, to_dict
 from mission.config import default_mission_config, mission_config_from_dict
 from mission.demo import override
+from mission.launch import open_telemetry
 from mission.log import LOG_NAME, MissionLog, read_log
+from mission.rig import build_rig
 from mission.ros2_out import (
     PATH,
     POSE_WITH_COVARIANCE_STAMPED,
@@ -26,7 +28,7 @@ from mission.ros2_out import (
     split_stamp,
     weighted_cov_xy,
 )
-from mission.runner import MissionRunner, build_rig, open_telemetry
+from mission.runner import MissionRunner
 from mission.telemetry import Telemetry
 from tests.waiting import wait_until
 

@@ -453,3 +453,18 @@ def test_settle_lasts_settle_s_when_the_mission_clock_starts_late(tmp_path):
     assert settled["t_s"] - 5000.0 == pytest.approx(240.0, abs=2.1)     # within one sensor interval
     assert settled["t_s"] >= 5240.0 - 1e-9
     assert log.of("measurement")[0]["t_s"] >= 5245.0
+
+
+def test_a_second_pose_publisher_stops_the_mission(tmp_path):
+    from sim.sim_drivers import SimPoseFaults
+    if not hasattr(SimPoseFaults(), "foreign_publisher"):
+        pytest.skip("needs PoseSource.fault() and the sim pose source's foreign_publisher knob (drivers branch)")
+
+    def spoof(rig, runner):
+        clear_at(rig, rig.clock.now() + 0.5, lambda: setattr(rig.pose.faults, "foreign_publisher", True))
+
+    result, _, log = run_sim(tmp_path, cfg_for(11, max_steps=60), at_step={3: spoof})
+    assert (result.reason, result.detail) == ("failsafe", "pose_source")
+    assert log.of("move")[-1]["reason"] == "failsafe" and result.steps == 3
+    rec = [r for r in log.of("failsafe") if r["name"] == "pose_source"][0]
+    assert rec["severity"] == "STOP" and "pose_publisher_conflict" in rec["detail"]
