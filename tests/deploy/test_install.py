@@ -255,3 +255,19 @@ def test_acl_file_lets_a_monitor_read_telemetry_but_drops_its_command(mode):
         mon.close()
         monitor_session.close()
         robot.close()
+
+
+def test_one_telemetry_port_everywhere():
+    """7448 for telemetry (monitor default, demo, lab-limo.yaml, the ACL file), 7447 for the pose bridge only."""
+    from mission.telemetry import TELEMETRY_PORT
+    files = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md")), *sorted(DEPLOY.glob("*"))]
+    ports = {}
+    for f in files:
+        if f.is_file():
+            for m in re.finditer(r"tcp/[^\s`'\"\]]+:(\d{4,5})", f.read_text()):
+                ports.setdefault(int(m.group(1)), set()).add(f.name)
+    assert set(ports) <= {7447, TELEMETRY_PORT}, ports
+    acl = zenoh.Config.from_file(str(DEPLOY / "zenoh-monitor-acl.json5"))
+    assert json.loads(acl.get_json("listen/endpoints")) == [f"tcp/0.0.0.0:{TELEMETRY_PORT}"]
+    lab = (DEPLOY / "lab-limo.yaml").read_text()
+    assert f"listen: [tcp/0.0.0.0:{TELEMETRY_PORT}]" in lab
