@@ -58,6 +58,8 @@ failsafe:
   sensor_errors_stop: 10
   geofence_margin_m: 0.3         # keep 0.3 m off the gym's walls
   hold_timeout_s: 120.0
+  cpu_factor: 3.0                # UNVERIFIED guess: the Xavier NX vs the dev machine; measure it with
+                                 # bench/bench_long_mission.py on both (the worst-case decision check uses it)
 telemetry:
   enabled: true
   session:

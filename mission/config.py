@@ -25,6 +25,16 @@ from fieldste.units import co2_mg_m3_per_ppm
 from mission.ros2_out import Ros2OutConfig
 
 DEFAULT_CONFIG_PATH = Path(__file__).resolve().parent / "default_config.yaml"
+# Worst-case decision time (filter update + policy) after n readings, a + b n ms: an upper bound of what
+# bench/bench_long_mission.py measured on the development machine (docs/mission.md, "Long missions"); the
+# full-posterior move re-evaluates the whole history, so the worst case grows with n.
+DECISION_WORST_MS = (300.0, 1.0)
+
+
+def worst_decision_ms(n_readings: int, cpu_factor: float = 1.0) -> float:
+    """The bound on one decision's time after ``n_readings`` readings, on a CPU ``cpu_factor`` x slower."""
+    a, b = DECISION_WORST_MS
+    return (a + b * n_readings) * cpu_factor
 POLICY_NAMES = ("infotaxis", "entrotaxis", "onnx")
 DRIVER_KINDS = ("sim", "hil", "real")
 
@@ -196,6 +206,11 @@ class FailsafeConfig:
     outside_tolerance_m: float = rng_field(0.5, lo=0.0, hi=100.0, doc="pose further outside: STOP")
     clear_s: float = rng_field(1.0, lo=0.0, hi=600.0, doc="a condition must be clear this long to release")
     hold_timeout_s: float = rng_field(120.0, lo=0.0, hi=86400.0, doc="a HOLD longer than this: STOP")
+    decision_budget_ms: float = rng_field(2000.0, lo=1.0, hi=600000.0, doc="the failsafes are not evaluated "
+                                          "during a decision (the robot stands still): its worst case at the step "
+                                          "limit must fit in this budget")
+    cpu_factor: float = rng_field(1.0, lo=0.01, hi=1000.0, doc="this computer's filter time / the development "
+                                  "machine's (bench/bench_long_mission.py on both)")
 
     def validate(self, path: str) -> None:
         pre = f"{path}." if path else ""
@@ -289,8 +304,23 @@ def mission_config_from_dict(data: Any) -> MissionConfig:
         raise ConfigError(f"MissionConfig: expected a mapping, got {type(data).__name__}")
     data = _normalise_policy(copy.deepcopy(data))
     cfg = from_dict(MissionConfig, data)
-    cfg.env_config()  # an unknown env fails here, at load time
+    env = cfg.env_config()  # an unknown env fails here, at load time
+    check_decision_budget(cfg, env.max_steps)
     return cfg
+
+
+def check_decision_budget(cfg: MissionConfig, max_steps: int) -> None:
+    """Refuse a step limit whose worst-case decision (:func:`worst_decision_ms` of max_steps + 1 readings, times
+    ``failsafe.cpu_factor``) exceeds ``failsafe.decision_budget_ms``."""
+    fs = cfg.failsafe
+    worst = worst_decision_ms(max_steps + 1, fs.cpu_factor)
+    if worst > fs.decision_budget_ms:
+        a, b = DECISION_WORST_MS
+        n_max = int((fs.decision_budget_ms / fs.cpu_factor - a) / b) - 1
+        raise ConfigError(f"max_steps: a step limit of {max_steps} gives a worst-case decision of {worst:.0f} ms "
+                          f"(({a:g} + {b:g} x {max_steps + 1} readings) ms x failsafe.cpu_factor {fs.cpu_factor:g}), "
+                          f"above failsafe.decision_budget_ms {fs.decision_budget_ms:g}: lower max_steps (at most "
+                          f"{max(n_max, 0)} fits) or raise the budget (docs/mission.md, 'Long missions')")
 
 
 def load_mission_config(source: str | Path) -> MissionConfig:

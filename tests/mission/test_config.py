@@ -101,3 +101,25 @@ def test_scd30_pressure_outside_the_sensors_range_names_the_key(p):
     for ok in (0, 700, 1013, 1400):
         assert mission_config_from_dict({"drivers": {"scd30": {"pressure_mbar": ok}}}).drivers.scd30.pressure_mbar \
             == ok
+
+
+def test_a_step_limit_whose_worst_case_decision_exceeds_the_budget_is_refused():
+    from mission.config import worst_decision_ms
+    assert worst_decision_ms(151) == pytest.approx(451.0) and worst_decision_ms(151, 2.0) == pytest.approx(902.0)
+    with pytest.raises(ConfigError, match=r"^max_steps: a step limit of 5000 gives a worst-case decision of 5301 ms"
+                                          r".* above failsafe.decision_budget_ms 2000: lower max_steps \(at most "
+                                          r"1699 fits\)"):
+        mission_config_from_dict({"max_steps": 5000})
+    assert mission_config_from_dict({"max_steps": 1699}).max_steps == 1699
+    with pytest.raises(ConfigError, match="step limit of 1699"):
+        mission_config_from_dict({"max_steps": 1699, "failsafe": {"cpu_factor": 1.01}})
+    big = mission_config_from_dict({"max_steps": 5000, "failsafe": {"decision_budget_ms": 6000}})
+    assert big.max_steps == 5000
+
+
+def test_the_shipped_configs_fit_the_decision_budget():
+    from mission.config import worst_decision_ms
+    for cfg in (default_mission_config(), load_mission_config(ROOT / "deploy" / "lab-limo.yaml"),
+                load_mission_config(ROOT / "deploy" / "sim.yaml")):
+        steps = cfg.env_config().max_steps
+        assert worst_decision_ms(steps + 1, cfg.failsafe.cpu_factor) <= cfg.failsafe.decision_budget_ms
