@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import reprlib
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -40,15 +41,15 @@ def _range_text(lo: Optional[float], hi: Optional[float]) -> str:
 
 def _check_number(value: Any, tp: type, path: str, meta: Dict[str, Any]) -> Any:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ConfigError(f"{path}: expected {tp.__name__}, got {type(value).__name__} {value!r}")
+        raise ConfigError(f"{path}: expected {tp.__name__}, got {type(value).__name__} {_short(value)}")
     if tp is int and not float(value).is_integer():
-        raise ConfigError(f"{path}: expected int, got {value!r}")
+        raise ConfigError(f"{path}: expected int, got {_short(value)}")
     value = tp(value)
     if isinstance(value, float) and not math.isfinite(value):
-        raise ConfigError(f"{path}: expected a finite number, got {value!r}")
+        raise ConfigError(f"{path}: expected a finite number, got {_short(value)}")
     lo, hi = meta.get("lo"), meta.get("hi")
     if (lo is not None and value < lo) or (hi is not None and value > hi):
-        raise ConfigError(f"{path}: {value!r} is out of range; allowed {_range_text(lo, hi)}")
+        raise ConfigError(f"{path}: {_short(value)} is out of range; allowed {_range_text(lo, hi)}")
     return value
 
 
@@ -64,24 +65,24 @@ def _convert(value: Any, tp: Any, path: str, meta: Dict[str, Any]) -> Any:
         return from_dict(tp, value, path)
     if tp is bool:
         if not isinstance(value, bool):
-            raise ConfigError(f"{path}: expected bool (true/false), got {type(value).__name__} {value!r}")
+            raise ConfigError(f"{path}: expected bool (true/false), got {type(value).__name__} {_short(value)}")
         return value
     if tp in (int, float):
         return _check_number(value, tp, path, meta)
     if tp is str:
         if not isinstance(value, str):
-            raise ConfigError(f"{path}: expected str, got {type(value).__name__} {value!r}")
+            raise ConfigError(f"{path}: expected str, got {type(value).__name__} {_short(value)}")
         choices = meta.get("choices")
         if choices and value not in choices:
-            raise ConfigError(f"{path}: {value!r} is not allowed; choose one of {sorted(choices)}")
+            raise ConfigError(f"{path}: {_short(value)} is not allowed; choose one of {sorted(choices)}")
         return value
     if origin in (tuple, Tuple):
         if not isinstance(value, (list, tuple)):
-            raise ConfigError(f"{path}: expected a list, got {type(value).__name__} {value!r}")
+            raise ConfigError(f"{path}: expected a list, got {type(value).__name__} {_short(value)}")
         if len(args) == 2 and args[1] is Ellipsis:
             return tuple(_convert(v, args[0], f"{path}[{i}]", meta) for i, v in enumerate(value))
         if len(value) != len(args):
-            raise ConfigError(f"{path}: expected a list of {len(args)} values, got {len(value)}: {value!r}")
+            raise ConfigError(f"{path}: expected a list of {len(args)} values, got {len(value)}: {_short(value)}")
         return tuple(_convert(v, a, f"{path}[{i}]", meta) for i, (v, a) in enumerate(zip(value, args)))
     if origin in (dict, Dict):
         if not isinstance(value, dict):
@@ -94,7 +95,7 @@ def from_dict(cls: Type[T], data: Any, path: str = "") -> T:
     """Build dataclass ``cls`` from a mapping, validating every key (see module docstring)."""
     where = path or cls.__name__
     if not isinstance(data, dict):
-        raise ConfigError(f"{where}: expected a mapping, got {type(data).__name__} {data!r}")
+        raise ConfigError(f"{where}: expected a mapping, got {type(data).__name__} {_short(data)}")
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
     unknown = sorted(set(data) - set(fields))
@@ -121,6 +122,16 @@ def from_dict(cls: Type[T], data: Any, path: str = "") -> T:
     return obj
 
 
+_REPR = reprlib.Repr()
+_REPR.maxlevel, _REPR.maxdict, _REPR.maxlist, _REPR.maxtuple = 2, 4, 6, 6
+_REPR.maxstring, _REPR.maxother, _REPR.maxlong = 60, 60, 40
+
+
+def _short(v: Any) -> str:
+    """A bounded repr for error messages (a huge value must not become a huge message)."""
+    return _REPR.repr(v)
+
+
 def to_dict(obj: Any) -> Any:
     """Plain-data (YAML/JSON-ready) form of a config dataclass."""
     if dataclasses.is_dataclass(obj):
@@ -132,15 +143,74 @@ def to_dict(obj: Any) -> Any:
     return obj
 
 
+MAX_YAML_DEPTH = 64
+
+
+class _StrictLoader(yaml.SafeLoader):
+    """safe_load, stricter for config files: no aliases (a few hundred bytes of nested aliases expand to
+    gigabytes), at most :data:`MAX_YAML_DEPTH` levels of nesting, text keys only, no key twice in a mapping."""
+
+    _depth = 0
+
+    def compose_node(self, parent, index):  # type: ignore[override]
+        if self.check_event(yaml.AliasEvent):
+            ev = self.peek_event()
+            raise yaml.composer.ComposerError(None, None, f"aliases (*{ev.anchor}) are not allowed in a config "
+                                              f"file", ev.start_mark)
+        self._depth += 1
+        try:
+            if self._depth > MAX_YAML_DEPTH:
+                raise yaml.composer.ComposerError(None, None, f"nested more than {MAX_YAML_DEPTH} levels deep",
+                                                  self.peek_event().start_mark)
+            return super().compose_node(parent, index)
+        finally:
+            self._depth -= 1
+
+    def construct_mapping(self, node, deep=False):  # type: ignore[override]
+        seen = set()
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=True)
+            if not isinstance(key, str):
+                raise yaml.constructor.ConstructorError(None, None, f"keys must be text, got {type(key).__name__} "
+                                                        f"{_short(key)}", key_node.start_mark)
+            if key in seen:
+                raise yaml.constructor.ConstructorError(None, None, f"key {key!r} appears twice in this mapping",
+                                                        key_node.start_mark)
+            seen.add(key)
+        return super().construct_mapping(node, deep=deep)
+
+
 def read_yaml(source: str | Path, what: str = "config file") -> Any:
-    """The parsed YAML of a file; a missing file or bad YAML raises :class:`ConfigError` naming it."""
+    """The parsed YAML of a file (:class:`_StrictLoader`); a missing, unreadable or binary file, or bad YAML,
+    raises :class:`ConfigError` naming it (and the line)."""
     p = Path(source)
     try:
-        return yaml.safe_load(p.read_text())
+        raw = p.read_bytes()
     except FileNotFoundError:
         raise ConfigError(f"{what} not found: {p}") from None
+    except IsADirectoryError:
+        raise ConfigError(f"{p}: is a directory, expected a {what} (YAML)") from None
+    except OSError as exc:
+        raise ConfigError(f"{p}: cannot read the {what}: {exc.strerror or exc}") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{p}: not a text file (not UTF-8 at byte {exc.start}); expected a {what} "
+                          f"(YAML)") from None
+    loader = _StrictLoader(text)
+    try:
+        return loader.get_single_data()
+    except yaml.MarkedYAMLError as exc:
+        mark = exc.problem_mark
+        where = f"{p}:{mark.line + 1}:{mark.column + 1}" if mark is not None else str(p)
+        what_went_wrong = " ".join(x for x in (exc.context, exc.problem) if x)
+        raise ConfigError(f"{where}: not valid YAML: {what_went_wrong}") from None
     except yaml.YAMLError as exc:
         raise ConfigError(f"{p}: not valid YAML: {exc}") from None
+    except RecursionError:
+        raise ConfigError(f"{p}: not valid YAML: nested too deeply") from None
+    finally:
+        loader.dispose()
 
 
 def load_yaml(cls: Type[T], source: str | Path, path: str = "") -> T:

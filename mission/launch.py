@@ -27,7 +27,7 @@ from drivers.interfaces import Clock
 from fieldste.scenarios import Scenario, ScenarioError
 from mission.config import MissionConfig
 from mission.exits import Interrupted
-from mission.log import LOG_NAME, LogContents, LogError, MissionLog, read_log
+from mission.log import LOG_NAME, LogContents, LogError, MissionLog, has_complete_record, read_log
 from mission.rig import build_rig
 from mission.runner import MissionResult, MissionRunner, make_mission_policy
 
@@ -155,7 +155,7 @@ def _resume_contents(resume_log: str) -> LogContents:
     try:
         contents = read_log(resume_log)
     except LogError as exc:
-        if "first record is not a header" in str(exc):
+        if "first record is not a header" in str(exc) and not has_complete_record(Path(resume_log)):
             raise LogError(f"{resume_log}: holds no complete header (the mission stopped while starting): there "
                            f"is nothing to resume; start a new mission with --out "
                            f"{Path(resume_log).parent} (the folder is reused)") from None
@@ -170,7 +170,9 @@ def crashed_log(pointer: Path) -> Optional[str]:
     complete header but no result and no ``interrupted`` record; else None (and a stale pointer is removed)."""
     if not pointer.exists():
         return None
-    target = pointer.read_text().strip()
+    if not pointer.is_file():
+        raise LogError(f"--resume-after-crash {pointer}: is not a file (the mission writes its log path there)")
+    target = pointer.read_text(errors="replace").strip()
     try:
         contents = read_log(target)
     except (LogError, FileNotFoundError, OSError):

@@ -40,7 +40,7 @@ class LogExists(LogError):
         self.path = path
 
 
-def _has_complete_record(path: Path) -> bool:
+def has_complete_record(path: Path) -> bool:
     with open(path, "rb") as f:
         for line in f:
             if line.endswith(b"\n") and _is_record(line):
@@ -106,7 +106,7 @@ class MissionLog:
         if self.path.exists() and not self.path.is_file():
             raise LogError(f"mission log {self.path} is not a regular file")
         if not self.append and self.path.exists() and self.path.stat().st_size > 0:
-            if _has_complete_record(self.path):
+            if has_complete_record(self.path):
                 raise LogExists(self.path)
             # only a torn first record (a crash while the header was written): nothing was committed, reuse it
             self.torn_bytes_dropped = self.path.stat().st_size
@@ -197,7 +197,12 @@ def read_log(path: str | Path) -> LogContents:
     p = Path(path)
     if not p.exists():
         raise FileNotFoundError(f"mission log not found: {p}")
-    lines = list(iter_lines(p))
+    if p.is_dir():
+        raise LogError(f"{p}: is a directory, expected a mission log (its {LOG_NAME})")
+    try:
+        lines = list(iter_lines(p))
+    except OSError as exc:
+        raise LogError(f"{p}: cannot read the mission log: {exc.strerror or exc}") from None
     records: List[Dict[str, Any]] = []
     truncated = False
     for n, line in enumerate(lines, 1):
