@@ -158,6 +158,10 @@ def _wrap(a: float) -> float:
 Raw = Tuple[Severity, str]
 STUCK_EPS_M = 1e-3       # a pose that moved less than this (and turned less than STUCK_EPS_RAD) did not change
 STUCK_EPS_RAD = 1e-3
+# wheel-odometry speeds below these count as standing still (below the move's least commanded speeds,
+# drivers.motion.MoveLimits.min_linear_mps 0.03 m/s and min_angular_radps 0.15 rad/s)
+ODOM_DEADBAND_MPS = 0.02
+ODOM_DEADBAND_RADPS = 0.05
 CLEAR: Raw = (Severity.NONE, "")
 
 
@@ -200,6 +204,10 @@ class PoseTrack:
         dt = 0.0 if self.t is None else max(0.0, now - self.t)
         v_new = i.odom_linear_mps
         w_new = i.odom_angular_radps
+        if v_new is not None and abs(v_new) < ODOM_DEADBAND_MPS:
+            v_new = 0.0                      # a base at rest reports a few mm/s of noise: never "travel"
+        if w_new is not None and abs(w_new) < ODOM_DEADBAND_RADPS:
+            w_new = 0.0
         if self.odom_known and v_new is not None and w_new is not None:
             vm, wm = 0.5 * (self.v + v_new), 0.5 * (self.w + w_new)
             self.win_dist += abs(vm) * dt

@@ -277,3 +277,12 @@ def test_every_fault_the_limo_driver_reports_has_a_severity():
     from mission.failsafe import FAULT_SEVERITY
     missing = [name for _, name in ERROR_BITS if name not in FAULT_SEVERITY]
     assert not missing, f"failsafe table lacks the driver's fault names {missing}"
+
+
+def test_wheel_odometry_noise_at_rest_never_adds_up_to_a_frozen_pose():
+    # a base at rest reporting 0.01 m/s and 0.03 rad/s of noise for 20 minutes, the pose perfectly still
+    noise = replace(OK, odom_linear_mps=0.01, odom_angular_radps=-0.03, pose_xy_m=(4.0, 4.0), pose_yaw_rad=0.0)
+    arb = FailsafeArbiter(TH)
+    for k in range(12000):
+        v = arb.update(k * TICK, replace(noise, pose_stamp_s=k * TICK))
+        assert v.severity == Severity.NONE, k
