@@ -46,10 +46,14 @@ class Ros2OutConfig:
     reaches the bridge); ``estimate_key`` / ``path_key`` are Zenoh keys (= ROS 2 names without the leading
     ``/``); ``frame_id`` is the ROS frame the positions are written in (see the module docstring)."""
 
+    #: publish the estimate and the path as ROS 2 messages (through zenoh-bridge-ros2dds)
     enabled: bool = False
     session: Optional[ZenohSessionConfig] = None
+    #: Zenoh key of the estimate (geometry_msgs/PoseWithCovarianceStamped)
     estimate_key: str = "ste/estimate"
+    #: Zenoh key of the path (nav_msgs/Path)
     path_key: str = "ste/path"
+    #: the ROS frame the positions are written in
     frame_id: str = "camera_init"
     max_path_poses: int = rng_field(5000, lo=1, hi=1_000_000, doc="poses kept on the path (oldest dropped)")
     min_step_m: float = rng_field(0.01, lo=0.0, hi=10.0, doc="a pose closer than this to the last is skipped")
