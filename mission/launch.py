@@ -186,13 +186,11 @@ def crashed_log(pointer: Path) -> Optional[str]:
 
 def run_mission(cfg: MissionConfig, out_dir: Optional[str] = None, resume_log: Optional[str] = None,
                 progress: Optional[Callable[[str, Dict[str, Any]], None]] = None,
-                crash_after_steps: Optional[int] = None, crash_pointer: Optional[str] = None,
-                telemetry: Any = None, rig_hook: Optional[Callable[[Any], None]] = None) -> MissionResult:
+                crash_after_steps: Optional[int] = None, crash_pointer: Optional[str] = None) -> MissionResult:
     """``fieldste mission``: a new mission in a fresh run folder, or ``resume_log`` continued in place.
 
     ``crash_pointer``: the ``--resume-after-crash`` file (written with the log path, removed on every ending but
-    a crash). ``telemetry``: an already open :class:`mission.telemetry.Telemetry` (else the config's, if
-    enabled). ``rig_hook(rig)`` is called once the rig is built (the demo's real-time pacing)."""
+    a crash)."""
     from fieldste.config import EnvConfig, from_dict
     if resume_log is not None:
         contents = _resume_contents(resume_log)
@@ -221,15 +219,12 @@ def run_mission(cfg: MissionConfig, out_dir: Optional[str] = None, resume_log: O
     lock = RobotLock(lock_path(cfg), f"mission {log_path}")
     lock.acquire()
     pointer = Path(crash_pointer) if crash_pointer else None
-    tel = telemetry
+    tel = None
     rig = None
     crashed = True
     try:
         rig = build_rig(*rig_args, **rig_kwargs)
-        if rig_hook is not None:
-            rig_hook(rig)
-        if tel is None:
-            tel = open_telemetry(cfg, rig.clock)
+        tel = open_telemetry(cfg, rig.clock)
         with MissionLog(log_path, fsync=cfg.log.fsync, append=resume_log is not None) as log:
             if pointer is not None:
                 pointer.parent.mkdir(parents=True, exist_ok=True)
@@ -256,7 +251,7 @@ def run_mission(cfg: MissionConfig, out_dir: Optional[str] = None, resume_log: O
     finally:
         if rig is not None:
             rig.close()
-        if tel is not None and telemetry is None:
+        if tel is not None:
             tel.close()
         lock.release()
         if pointer is not None and not crashed and pointer.exists():
