@@ -165,15 +165,20 @@ def evaluate(env: str, policy: str, scenarios: Sequence[Scenario], seed: int, wo
     else:
         pool = ProcessPoolExecutor(max_workers=workers)
         mapped = pool.map(_run_chunk, chunks)
+    interrupted = False
     try:
         for rs in mapped:
             results.extend(rs)
             succ += sum(r["success"] for r in rs)
             if progress:
                 _progress(len(results), len(items), t0, succ)
+    except KeyboardInterrupt:           # Ctrl-C: keep what finished, clearly marked as partial
+        interrupted = True
+        if progress:
+            sys.stderr.write("\n")
     finally:
         if pool is not None:
-            pool.shutdown()
+            pool.shutdown(wait=not interrupted)
     results.sort(key=lambda r: r["index"])
     out = summarise(env, policy, seed, results)
     out["max_steps"] = cfg.max_steps
@@ -181,6 +186,9 @@ def evaluate(env: str, policy: str, scenarios: Sequence[Scenario], seed: int, wo
     headings = getattr(probe, "headings", None)
     if headings is not None:
         out["headings"] = len(headings)
+    if interrupted:
+        out["interrupted"] = True
+        out["episodes_requested"] = len(items)
     return out
 
 

@@ -26,6 +26,16 @@ from fieldste.units import co2_mg_m3_per_ppm
 from mission.ros2_out import Ros2OutConfig
 
 DEFAULT_CONFIG_PATH = Path(__file__).resolve().parent / "default_config.yaml"
+# Worst-case decision time (filter update + policy) after n readings, a + b n ms: an upper bound of what
+# bench/bench_long_mission.py measured on the development machine (docs/mission.md, "Long missions"); the
+# full-posterior move re-evaluates the whole history, so the worst case grows with n.
+DECISION_WORST_MS = (300.0, 1.0)
+
+
+def worst_decision_ms(n_readings: int, cpu_factor: float = 1.0) -> float:
+    """The bound on one decision's time after ``n_readings`` readings, on a CPU ``cpu_factor`` x slower."""
+    a, b = DECISION_WORST_MS
+    return (a + b * n_readings) * cpu_factor
 POLICY_NAMES = ("infotaxis", "entrotaxis", "onnx")
 DRIVER_KINDS = ("sim", "hil", "real")
 
@@ -177,8 +187,7 @@ class SCD30Config:
     url: Optional[str] = None
     #: the sensor's measurement interval
     interval_s: int = rng_field(2, lo=2, hi=1800)
-    #: ambient pressure compensation; 0: off
-    pressure_mbar: int = rng_field(0, lo=0, hi=1400)
+    pressure_mbar: int = rng_field(0, lo=0, hi=1400, doc="ambient pressure compensation: 700-1400 mbar, 0 for none")
     #: per Modbus request
     response_timeout_s: float = rng_field(0.2, lo=0.01, hi=10.0)
     #: open() waits this long for the sensor to answer
@@ -187,6 +196,11 @@ class SCD30Config:
     retries: int = rng_field(2, lo=0, hi=20)
     #: data-ready polling period
     poll_s: float = rng_field(0.1, lo=0.001, hi=10.0)
+
+    def validate(self, path: str) -> None:
+        if self.pressure_mbar != 0 and not 700 <= self.pressure_mbar <= 1400:
+            raise ConfigError(f"{path + '.' if path else ''}pressure_mbar: {self.pressure_mbar} is out of range; the "
+                              f"SCD30 takes 700-1400 mbar, or 0 for no pressure compensation")
 
 
 @dataclass(frozen=True)
@@ -225,8 +239,13 @@ class FailsafeConfig:
 
     pose_max_age_s: float = rng_field(1.0, lo=0.001, hi=600.0, doc="older: HOLD")
     pose_lost_s: float = rng_field(10.0, lo=0.001, hi=3600.0, doc="older: STOP")
-    pose_jump_m: float = rng_field(0.5, lo=0.0, hi=100.0, doc="unexplained displacement beyond max speed: HOLD")
+    pose_jump_m: float = rng_field(0.5, lo=0.0, hi=100.0, doc="pose step the wheel odometry cannot explain: HOLD")
+    pose_jump_stop_s: float = rng_field(5.0, lo=0.0, hi=3600.0, doc="a pose offset that persists this long: STOP")
     max_speed_mps: float = rng_field(1.5, lo=0.01, hi=20.0, doc="fastest the robot can really move")
+    odom_speed_slack_mps: float = rng_field(0.2, lo=0.0, hi=20.0, doc="speed allowed above the wheel odometry's")
+    pose_frozen_m: float = rng_field(0.3, lo=0.01, hi=100.0, doc="wheel travel over which the pose must move")
+    pose_frozen_rad: float = rng_field(0.6, lo=0.01, hi=100.0, doc="wheel rotation over which the pose must turn")
+    pose_frozen_ratio: float = rng_field(0.3, lo=0.0, hi=1.0, doc="pose motion below this fraction: frozen, STOP")
     #: consecutive sensor errors that raise WARN
     sensor_errors_warn: int = rng_field(1, lo=1, hi=10000)
     #: consecutive sensor errors that raise HOLD
@@ -238,6 +257,11 @@ class FailsafeConfig:
     outside_tolerance_m: float = rng_field(0.5, lo=0.0, hi=100.0, doc="pose further outside: STOP")
     clear_s: float = rng_field(1.0, lo=0.0, hi=600.0, doc="a condition must be clear this long to release")
     hold_timeout_s: float = rng_field(120.0, lo=0.0, hi=86400.0, doc="a HOLD longer than this: STOP")
+    decision_budget_ms: float = rng_field(2000.0, lo=1.0, hi=600000.0, doc="the failsafes are not evaluated "
+                                          "during a decision (the robot stands still): its worst case at the step "
+                                          "limit must fit in this budget")
+    cpu_factor: float = rng_field(1.0, lo=0.01, hi=1000.0, doc="this computer's filter time / the development "
+                                  "machine's (bench/bench_long_mission.py on both)")
 
     def validate(self, path: str) -> None:
         pre = f"{path}." if path else ""
@@ -261,8 +285,13 @@ class TelemetryConfig:
     acl_file: Optional[str] = None      # a Zenoh access_control block (JSON5) applied to the session
 
     def validate(self, path: str) -> None:
+        pre = path + "." if path else ""
         if self.enabled and self.session is None:
-            raise ConfigError(f"{path + '.' if path else ''}session: telemetry needs a zenoh session")
+            raise ConfigError(f"{pre}session: telemetry needs a zenoh session")
+        if self.remote_commands and not self.acl_file:
+            raise ConfigError(f"{pre}remote_commands: true needs {pre}acl_file: without an access-control list any "
+                              f"peer that reaches the telemetry port could abort or pause the robot (see "
+                              f"deploy/zenoh-monitor-acl.json5 and deploy/README.md, 'Remote commands')")
 
 
 @dataclass(frozen=True)
@@ -295,6 +324,9 @@ class MissionConfig:
     ros2_out: Ros2OutConfig = field(default_factory=Ros2OutConfig)   # estimate + path for RViz 2 (ros2_out.py)
     #: where run folders go and how the log is written
     log: LogConfig = field(default_factory=LogConfig)
+    lock_dir: Optional[str] = field(default=None, metadata={
+        "doc": "folder of the robot's single-instance lock (fieldste-<robot_id>.lock); default /run/lock for "
+               "real drivers; sim and hil missions lock only when set"})
 
     def validate(self, path: str) -> None:
         if self.drivers.kind == "real" and self.plume is None:
@@ -331,8 +363,23 @@ def mission_config_from_dict(data: Any) -> MissionConfig:
         raise ConfigError(f"MissionConfig: expected a mapping, got {type(data).__name__}")
     data = _normalise_policy(copy.deepcopy(data))
     cfg = from_dict(MissionConfig, data)
-    cfg.env_config()  # an unknown env fails here, at load time
+    env = cfg.env_config()  # an unknown env fails here, at load time
+    check_decision_budget(cfg, env.max_steps)
     return cfg
+
+
+def check_decision_budget(cfg: MissionConfig, max_steps: int) -> None:
+    """Refuse a step limit whose worst-case decision (:func:`worst_decision_ms` of max_steps + 1 readings, times
+    ``failsafe.cpu_factor``) exceeds ``failsafe.decision_budget_ms``."""
+    fs = cfg.failsafe
+    worst = worst_decision_ms(max_steps + 1, fs.cpu_factor)
+    if worst > fs.decision_budget_ms:
+        a, b = DECISION_WORST_MS
+        n_max = int((fs.decision_budget_ms / fs.cpu_factor - a) / b) - 1
+        raise ConfigError(f"max_steps: a step limit of {max_steps} gives a worst-case decision of {worst:.0f} ms "
+                          f"(({a:g} + {b:g} x {max_steps + 1} readings) ms x failsafe.cpu_factor {fs.cpu_factor:g}), "
+                          f"above failsafe.decision_budget_ms {fs.decision_budget_ms:g}: lower max_steps (at most "
+                          f"{max(n_max, 0)} fits) or raise the budget (docs/mission.md, 'Long missions')")
 
 
 def load_mission_config(source: str | Path) -> MissionConfig:

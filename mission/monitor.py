@@ -43,6 +43,7 @@ from mission.plot import new_figure, save_png
 from mission.telemetry import (
     ALIVE,
     PREFIX,
+    TELEMETRY_PORT,
     TOPICS,
     DecisionMsg,
     EstimateMsg,
@@ -65,7 +66,7 @@ MAX_AREA_M = 1e4                # an area wider or taller than this is implausib
 MAX_OUTSIDE_M = 50.0            # a position further than this outside the published area is implausible
 MAX_CO2_PPM = 40000.0           # the SCD30's range
 MAX_PENDING = 512               # samples waiting to be folded in; under a flood the oldest are dropped
-DEFAULT_CONNECT = "tcp/127.0.0.1:7447"
+DEFAULT_CONNECT = f"tcp/127.0.0.1:{TELEMETRY_PORT}"
 CLEAR = "\x1b[H\x1b[2J"
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -305,6 +306,16 @@ class Monitor:
         """Fold in what arrived (:meth:`poll`) and return the views."""
         self.poll()
         return self.model.snapshot()
+
+    def connected(self) -> bool:
+        """Whether the session reaches any other zenoh node (peer or router) now."""
+        sess = self._session
+        if sess is None:
+            return False
+        try:
+            return bool(list(sess.info.peers_zid()) or list(sess.info.routers_zid()))
+        except Exception:
+            return False
 
     def close(self) -> None:
         """Undeclare the subscribers; close the session if this object opened it. Idempotent."""
@@ -556,7 +567,11 @@ def run(args: argparse.Namespace, clock: Optional[Clock] = None) -> int:
             while not args.once:
                 now = clk.now()
                 views = mon.snapshot()
-                sys.stdout.write(CLEAR + render_snapshot(views, now) + f"(Ctrl-C to quit; {cfg.describe()})\n")
+                reach = "" if mon.connected() or not connect else (
+                    f"NOT CONNECTED: nothing answers at {', '.join(connect)} (is the mission running, with "
+                    f"telemetry on that endpoint?)\n")
+                sys.stdout.write(CLEAR + render_snapshot(views, now) + reach +
+                                 f"(Ctrl-C to quit; {cfg.describe()})\n")
                 sys.stdout.flush()
                 if args.png:
                     write_map_png(views, args.png)
@@ -568,6 +583,9 @@ def run(args: argparse.Namespace, clock: Optional[Clock] = None) -> int:
             return 0
         views = mon.snapshot()
         sys.stdout.write(render_snapshot(views, clk.now()))
+        if connect and not mon.connected():
+            print(f"fieldste monitor: could not reach {', '.join(connect)}: nothing answers there (is the mission "
+                  f"running, with telemetry on that endpoint?)", file=sys.stderr)
         if args.png:
             print(f"map written to {write_map_png(views, args.png)}")
         return 0 if views else 1

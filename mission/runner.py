@@ -7,9 +7,8 @@ session), lets the :class:`~mission.failsafe.FailsafeArbiter` rank the condition
 reading, update the filter, decide and move, stop, disarm, finish). Everything measured goes to the log as it
 happens.
 
-A :class:`Rig` is the set of drivers a mission runs on: ``sim`` (simulated drivers on a plume world, simulated
-clock), ``hil`` (the real Limo, SCD30 and Zenoh pose drivers against their emulators on ptys and Zenoh on
-127.0.0.1, in real time) or ``real``.
+The drivers come as a :class:`mission.rig.Rig` (``sim``, ``hil`` or ``real``); start-up (policy, telemetry, the
+log, resume) is :mod:`mission.launch`; the driver probe of ``--check`` is :mod:`mission.check`.
 
 Resume (:meth:`MissionRunner.resume_point`): the filter is rebuilt by replaying the logged measurements with the
 logged seed, the step count, travel and background are restored, and the mission continues with SENSE where the
@@ -23,24 +22,25 @@ import math
 import platform
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Callable, Dict, List, Optional, Tuple
 
 import numpy as np
 
 from drivers.errors import DriverError
-from drivers.interfaces import Clock, GasSample, GasSensor, MonotonicClock, PoseSource, RobotBase
+from drivers.interfaces import GasSample
 from drivers.motion import move_step
 from fieldste.config import EnvConfig, to_dict
 from fieldste.episode import outcome
 from fieldste.filter import ParticleFilter
 from fieldste.policies import Policy, make_policy
-from fieldste.scenarios import Scenario, generate_scenarios, read_scenarios
 from mission.config import MissionConfig
+from mission.exits import Interrupted
 from mission.failsafe import FailsafeArbiter, FailsafeInputs, Severity, Thresholds, Verdict, safe_heading
 from mission.log import LOG_FORMAT, LogContents, MissionLog, file_sha256, software_version
 from mission.phases import Action, Inputs, MissionState, Phase, Timing, find_transition, step
 from mission.replay import filter_from_log, filter_seed, make_filter
+from mission.rig import Rig, known_plume
 
 POSE_LOG_EVERY_S = 10.0
 POSE_LOG_MOVED_M = 0.05
@@ -51,202 +51,7 @@ class SimulatedCrash(RuntimeError):
     """Raised by ``crash_after_steps``: the process 'dies' after that many moves (tests of resume)."""
 
 
-# ------------------------------------------------------------------------------------------------ the rig
-
-
-@dataclass
-class Rig:
-    """The drivers of one mission, what they run on, and the simulated truth (sim/hil)."""
-
-    kind: str
-    clock: Clock
-    base: RobotBase
-    gas: GasSensor
-    pose: PoseSource
-    identities: Dict[str, str]
-    scenario: Optional[Scenario] = None
-    world: Any = None
-    session_alive: Callable[[], bool] = lambda: True
-    emulators: List[Any] = field(default_factory=list)   # started; stopped by close() (kept for inspection)
-    _open: bool = False
-    _emulators_stopped: bool = False
-
-    def open(self, arm: bool = True) -> None:
-        """Open the pose source, the sensor and the base (in that order) and arm the base."""
-        try:
-            self.pose.open()
-            self.gas.open()
-            self.base.open()
-            if arm:
-                self.base.arm()
-        except BaseException:
-            self.close()
-            raise
-        self._open = True
-
-    def close(self) -> None:
-        """Close the drivers (the base stops first), then stop the emulators. Idempotent."""
-        for drv in (self.base, self.gas, self.pose):
-            try:
-                drv.close()
-            except Exception:  # best effort: closing must reach the emulators
-                pass
-        if not self._emulators_stopped:
-            self._emulators_stopped = True
-            for em in reversed(self.emulators):
-                try:
-                    em.stop()
-                except Exception:
-                    pass
-        self._open = False
-
-    def __enter__(self) -> Rig:
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
-
-
-def scenario_for(cfg: MissionConfig, env: EnvConfig) -> Scenario:
-    """The simulated scenario: from ``drivers.sim.scenario_file`` or drawn from the env config with the seed."""
-    sc = cfg.drivers.sim
-    if sc.scenario_file:
-        scs = read_scenarios(sc.scenario_file)
-        if sc.scenario_index >= len(scs):
-            raise ValueError(f"drivers.sim.scenario_index {sc.scenario_index}: {sc.scenario_file} holds "
-                             f"{len(scs)} scenarios")
-        scenario = scs[sc.scenario_index]
-    else:
-        scenario = generate_scenarios(env, sc.scenario_index + 1, cfg.seed)[sc.scenario_index]
-    scenario.check_inside(env)
-    return scenario
-
-
-def known_plume(cfg: MissionConfig, scenario: Optional[Scenario]) -> Dict[str, float]:
-    """The plume parameters the filter assumes: the simulated scenario's, or the configured ones (real)."""
-    if cfg.drivers.kind in ("sim", "hil") and scenario is not None:
-        return {"tau_s": scenario.tau_s, "D_m2_s": scenario.D_m2_s, "V_m_s": scenario.V_m_s,
-                "chi_deg": scenario.chi_deg}
-    if cfg.plume is None:
-        raise ValueError("plume: the mission needs the plume parameters (tau_s, D_m2_s, V_m_s, chi_deg)")
-    return dataclasses.asdict(cfg.plume)
-
-
-def build_rig(cfg: MissionConfig, env: EnvConfig, start_pose: Optional[Tuple[float, float, float]] = None,
-              start_s: float = 0.0) -> Rig:
-    """The drivers for ``cfg.drivers.kind`` (nothing is opened; hil emulators are started). ``start_pose`` and
-    ``start_s`` place the simulated robot and clock where a resumed mission left off."""
-    kind = cfg.drivers.kind
-    if kind == "sim":
-        return _sim_rig(cfg, env, start_pose, start_s)
-    if kind == "hil":
-        return _hil_rig(cfg, env, start_pose)
-    return _real_rig(cfg)
-
-
-def _world(cfg: MissionConfig, env: EnvConfig, start_pose):
-    from sim.world import PlumeWorld
-    scenario = scenario_for(cfg, env)
-    s = cfg.drivers.sim
-    world = PlumeWorld(scenario, background_ppm=s.background_ppm, temperature_c=s.temperature_c)
-    if start_pose is not None:
-        world.robot.set(*start_pose)
-    return scenario, world
-
-
-def _sim_rig(cfg: MissionConfig, env: EnvConfig, start_pose, start_s: float = 0.0) -> Rig:
-    from sim.clock import SimClock
-    from sim.sim_drivers import SimBase, SimGasSensor, SimPoseSource
-    scenario, world = _world(cfg, env, start_pose)
-    s = cfg.drivers.sim
-    clock = SimClock(start_s=start_s, max_dt_s=0.05)
-    base = SimBase(world, clock, max_linear_mps=s.max_linear_mps, max_angular_radps=s.max_angular_radps)
-    gas = SimGasSensor(world, clock, env.sensor.sigma_env, env.sensor.beta,
-                       rng=np.random.default_rng([cfg.seed, 2, 0 if start_pose is None else 1]),
-                       clip_at_zero=False, interval_s=s.gas_interval_s, tau63_s=s.gas_tau63_s)
-    pose = SimPoseSource(world, clock, noise_std_m=s.pose_noise_std_m, rate_hz=s.pose_rate_hz,
-                         stale_after_s=cfg.failsafe.pose_max_age_s,
-                         rng=np.random.default_rng([cfg.seed, 3]))
-    ident = {"base": "sim.sim_drivers.SimBase", "gas": f"sim.sim_drivers.SimGasSensor interval {s.gas_interval_s} s",
-             "pose": f"sim.sim_drivers.SimPoseSource {s.pose_rate_hz} Hz", "clock": "sim.clock.SimClock"}
-    return Rig("sim", clock, base, gas, pose, ident, scenario, world)
-
-
-def _hil_rig(cfg: MissionConfig, env: EnvConfig, start_pose) -> Rig:
-    from drivers.limo.driver import LimoBase
-    from drivers.scd30.driver import SCD30Sensor
-    from drivers.zenoh_pose import ZenohPoseSource
-    from drivers.zenoh_session import free_tcp_port, loopback_pair
-    from sim.limo_emulator import LimoEmulator
-    from sim.pose_publisher import PosePublisher
-    from sim.scd30_emulator import SCD30Emulator, plume_co2_source
-    scenario, world = _world(cfg, env, start_pose)
-    h, d = cfg.drivers.hil, cfg.drivers
-    clock = MonotonicClock()
-    emulators: List[Any] = []
-    try:
-        limo = LimoEmulator(world.robot, rate_hz=h.limo_rate_hz)
-        limo_port = limo.start()
-        emulators.append(limo)
-        source = plume_co2_source(world, env.sensor.sigma_env, env.sensor.beta,
-                                  np.random.default_rng([cfg.seed, 2]), clip_at_zero=False)
-        scd = SCD30Emulator(source, rng=np.random.default_rng([cfg.seed, 4]), tau63_s=h.scd30_tau63_s,
-                            repeatability_ppm=h.scd30_repeatability_ppm, temperature_c=cfg.drivers.sim.temperature_c,
-                            interval_s=h.scd30_interval_s, speedup=h.scd30_speedup, boot_time_s=h.scd30_boot_s)
-        scd_port = scd.start()
-        emulators.append(scd)
-        port = h.zenoh_port or free_tcp_port()
-        pub_cfg, sub_cfg = loopback_pair(port)
-        pub = PosePublisher(pub_cfg, world.robot, key="Odometry", rate_hz=h.pose_rate_hz)
-        pub.start()
-        emulators.append(pub)
-    except BaseException:
-        for em in reversed(emulators):
-            em.stop()
-        raise
-    base = LimoBase(limo_port, baudrate=d.limo.baudrate, clock=clock, open_timeout_s=d.limo.open_timeout_s,
-                    stream_hz=d.limo.stream_hz, status_timeout_s=d.limo.status_timeout_s)
-    gas = SCD30Sensor(scd_port, clock=clock, interval_s=h.scd30_interval_s, pressure_mbar=d.scd30.pressure_mbar,
-                      response_timeout_s=d.scd30.response_timeout_s, open_timeout_s=d.scd30.open_timeout_s,
-                      retries=d.scd30.retries, poll_s=d.scd30.poll_s, boot_s=min(d.scd30.open_timeout_s, 2.0))
-    pose = ZenohPoseSource(sub_cfg, key="Odometry", clock=clock, open_timeout_s=5.0,
-                           stale_after_s=cfg.failsafe.pose_max_age_s)
-    ident = {"base": f"drivers.limo.LimoBase on emulator pty {limo_port}",
-             "gas": f"drivers.scd30.SCD30Sensor on emulator pty {scd_port} (tau63 {h.scd30_tau63_s} s, "
-                    f"interval {h.scd30_interval_s} s / speedup {h.scd30_speedup})",
-             "pose": f"drivers.zenoh_pose.ZenohPoseSource Odometry via {sub_cfg.describe()}",
-             "clock": "MonotonicClock"}
-    return Rig("hil", clock, base, gas, pose, ident, scenario, world, session_alive=_alive_fn(pose),
-               emulators=emulators)
-
-
-def _alive_fn(pose) -> Callable[[], bool]:
-    def alive() -> bool:
-        try:
-            return bool(pose.publisher_alive())
-        except DriverError:
-            return False
-    return alive
-
-
-def _real_rig(cfg: MissionConfig) -> Rig:
-    from drivers.limo.driver import LimoBase
-    from drivers.scd30 import make_scd30
-    from drivers.zenoh_pose import ZenohPoseSource
-    d = cfg.drivers
-    clock = MonotonicClock()
-    assert d.limo.url and d.scd30.url and d.pose is not None   # validated by the config
-    base = LimoBase(d.limo.url, baudrate=d.limo.baudrate, clock=clock, open_timeout_s=d.limo.open_timeout_s,
-                    stream_hz=d.limo.stream_hz, status_timeout_s=d.limo.status_timeout_s)
-    gas, gas_ident = make_scd30(d.scd30.bus, d.scd30.url, clock=clock, interval_s=d.scd30.interval_s,
-                                pressure_mbar=d.scd30.pressure_mbar, response_timeout_s=d.scd30.response_timeout_s,
-                                open_timeout_s=d.scd30.open_timeout_s, retries=d.scd30.retries, poll_s=d.scd30.poll_s)
-    pose = ZenohPoseSource.from_config(d.pose, clock=clock)
-    ident = {"base": f"drivers.limo.LimoBase {d.limo.url} @ {d.limo.baudrate}",
-             "gas": gas_ident,
-             "pose": f"drivers.zenoh_pose.ZenohPoseSource {d.pose.key} via {d.pose.session.describe()}",
-             "clock": "MonotonicClock"}
-    return Rig("real", clock, base, gas, pose, ident, session_alive=_alive_fn(pose))
+# ------------------------------------------------------------------------------------------------ the policy
 
 
 def make_mission_policy(cfg: MissionConfig, env: EnvConfig) -> Tuple[Policy, Dict[str, Any]]:
@@ -259,6 +64,7 @@ def make_mission_policy(cfg: MissionConfig, env: EnvConfig) -> Tuple[Policy, Dic
                      "output": pol.output_kind}
     pol = make_policy(pc.name, env, n_headings=pc.n_headings)
     return pol, {"name": pc.name, "n_headings": pc.n_headings, "model_path": None, "model_sha256": None}
+
 
 
 # ------------------------------------------------------------------------------------------------ results
@@ -296,6 +102,7 @@ class ResumePoint:
     last_pose: Optional[Tuple[float, float, float]]
     decision_ms: List[float]
     log: LogContents
+    pending_decision: Optional[Dict[str, Any]] = None   # a decision without its move record
 
 
 @dataclass
@@ -358,6 +165,7 @@ class MissionRunner:
         self._cmd_lock = threading.Lock()
         self._abort = False
         self._pause = False
+        self.drivers_opened = False
         self.t_start = self.clock.now()
         if cfg.sampling.background == "fixed":
             self.background_ppm = cfg.sampling.background_ppm
@@ -387,8 +195,13 @@ class MissionRunner:
         pose = log.last("pose")
         last_pose = None if pose is None else (pose["x_m"], pose["y_m"], pose["yaw_rad"])
         dec = [r["decision_ms"] for r in log.of("decision") if r.get("decision_ms") is not None]
+        last_dec = log.last("decision")
+        pending = None
+        if (last_dec is not None and last_dec.get("heading_rad") is not None
+                and int(last_dec.get("step", 0)) > len(moves)):
+            pending = last_dec           # decided, then killed before the move record: the move was cut short
         return ResumePoint(meas, len(moves), float(sum(m.get("travelled_m", 0.0) for m in moves)),
-                           None if bg is None else float(bg["background_ppm"]), last_pose, dec, log)
+                           None if bg is None else float(bg["background_ppm"]), last_pose, dec, log, pending)
 
     # --- the loop
 
@@ -405,11 +218,15 @@ class MissionRunner:
         except (DriverError, OSError) as exc:
             self.log.write("startup_failed", self.clock.now(), error=f"{type(exc).__name__}: {exc}")
             raise
+        self.drivers_opened = True
         try:
             self.log.write("drivers_open", self.clock.now(), drivers=self.rig.identities)
             self._log_phase(None, state, "start" if self.resume is None else "resume")
             self._loop()
         except SimulatedCrash:
+            raise
+        except (Interrupted, KeyboardInterrupt) as exc:
+            self._interrupted(exc)
             raise
         except BaseException as exc:
             self._emergency_stop(exc)
@@ -453,20 +270,22 @@ class MissionRunner:
             age = float(rig.pose.age_s())
         except DriverError:
             age = math.inf
-        xy = None
+        xy = yaw = stamp = None
         if math.isfinite(age):
             try:
                 p = rig.pose.latest()
-                xy = (p.x_m, p.y_m)
+                xy, yaw, stamp = (p.x_m, p.y_m), p.yaw_rad, p.stamp_s
                 self.position = (p.x_m, p.y_m, p.yaw_rad)
                 self._maybe_log_pose(now)
             except DriverError:
                 pass
         estop, faults = False, ()
+        odom_v = odom_w = None
         try:
             st = rig.base.status()
             self._last_base_ok = st.stamp_s
             estop, faults = st.estop, tuple(st.faults)
+            odom_v, odom_w = st.linear_mps, st.angular_radps
         except DriverError:
             pass
         try:
@@ -476,7 +295,9 @@ class MissionRunner:
         with self._cmd_lock:
             pause = self._pause
         steps = self.state.steps if self.state is not None else 0
-        inp = FailsafeInputs(pose_age_s=age, pose_xy_m=xy, sensor_errors=self.sensor_errors,
+        inp = FailsafeInputs(pose_age_s=age, pose_xy_m=xy, pose_yaw_rad=yaw, pose_stamp_s=stamp,
+                             odom_linear_mps=odom_v, odom_angular_radps=odom_w,
+                             pose_source_fault=self._pose_source_fault(), sensor_errors=self.sensor_errors,
                              base_status_age_s=max(0.0, now - self._last_base_ok), base_estop=estop,
                              base_faults=faults, session_alive=alive, steps=steps,
                              no_safe_heading=self.no_safe_heading, operator_pause=pause)
@@ -492,6 +313,31 @@ class MissionRunner:
                                "gas": f"errors {self.sensor_errors}" if self.sensor_errors else "ok"})
         self.verdict = v
         return v
+
+    def _pose_source_fault(self) -> str:
+        """The pose source's own fault report, for drivers that have one (a second publisher seen)."""
+        fn = getattr(self.rig.pose, "fault", None)
+        if fn is None:
+            return ""
+        try:
+            return str(fn() or "")
+        except DriverError as exc:
+            return f"{type(exc).__name__}: {exc}"
+
+    def _move_check(self) -> Optional[str]:
+        """Called by the move every control tick: operator commands and failsafes reach a running move. Ends it
+        on an abort (``abort``), an E-stop (``estop``) or a failsafe at HOLD or above (``failsafe``)."""
+        now = self.clock.now()
+        self._poll_telemetry()
+        v = self._check_failsafes(now)
+        with self._cmd_lock:
+            if self._abort:
+                return "abort"
+        if v.severity >= Severity.ESTOP:
+            return "estop"
+        if v.severity >= Severity.HOLD:
+            return "failsafe"
+        return None
 
     def _maybe_log_pose(self, now: float, force: bool = False) -> None:
         if self.position is None:
@@ -661,7 +507,8 @@ class MissionRunner:
                                        "decision_ms": decision_ms, "t_s": now - self.t_start})
         self._ensure_armed()
         try:
-            res = move_step(self.rig.base, self.rig.pose, safe, self.env.step_m, self.clock, self.cfg.motion)
+            res = move_step(self.rig.base, self.rig.pose, safe, self.env.step_m, self.clock, self.cfg.motion,
+                            check=self._move_check)
             self.log.write("move", self.clock.now(), step=step_no, ok=res.ok, reason=res.reason,
                            start_xy_m=list(res.start_xy_m), end_xy_m=list(res.end_xy_m),
                            travelled_m=res.travelled_m, duration_s=res.duration_s)
@@ -740,6 +587,17 @@ class MissionRunner:
         if self.progress is not None:
             self.progress("result", dataclasses.asdict(self.result))
 
+    def _interrupted(self, exc: BaseException) -> None:
+        """SIGINT / SIGTERM: a zero command first, then the ``interrupted`` record (the log stays resumable)."""
+        self._safe_call("stop", self.rig.base.stop)
+        signame = exc.name if isinstance(exc, Interrupted) else "SIGINT"
+        st = self.state
+        try:
+            self.log.write("interrupted", self.clock.now(), signal=signame, steps=0 if st is None else st.steps,
+                           phase=None if st is None else st.phase.value)
+        except Exception:
+            pass
+
     def _emergency_stop(self, exc: BaseException) -> None:
         try:
             self.rig.base.stop()
@@ -772,12 +630,26 @@ class MissionRunner:
         if rp.background_ppm is not None:
             self.background_ppm = rp.background_ppm
         phase = Phase.SENSE if self.background_ppm is not None else Phase.SETTLE
-        self.log.write("resume", now, measurements_replayed=len(rp.measurements), steps=rp.steps,
-                       travel_m=rp.travel_m, background_ppm=self.background_ppm, phase=phase.value,
+        steps = rp.steps
+        pd = rp.pending_decision
+        if pd is not None:
+            # the move of that decision was under way: close it (the robot is where it stopped), so every decision
+            # has one move and the next decision is a new step, never a duplicate
+            m = rp.measurements[-1] if rp.measurements else None
+            start = None if m is None else [m[0], m[1]]
+            end = None if rp.last_pose is None else [rp.last_pose[0], rp.last_pose[1]]
+            moved = (math.hypot(end[0] - start[0], end[1] - start[1]) if start is not None and end is not None
+                     else 0.0)
+            self.log.write("move", now, step=int(pd["step"]), ok=False, reason="interrupted", start_xy_m=start,
+                           end_xy_m=end, travelled_m=moved, duration_s=None)
+            steps = int(pd["step"])
+            self.travel_m += moved
+        self.log.write("resume", now, measurements_replayed=len(rp.measurements), steps=steps,
+                       travel_m=self.travel_m, background_ppm=self.background_ppm, phase=phase.value,
                        last_pose=None if rp.last_pose is None else list(rp.last_pose),
                        estimate_xyq=list(self.pf.estimate().mean_xyq) if rp.measurements else None,
                        torn_bytes_dropped=self.log.torn_bytes_dropped, log_truncated=rp.log.truncated)
-        return MissionState.initial(now, self.timing, phase=phase, steps=rp.steps)
+        return MissionState.initial(now, self.timing, phase=phase, steps=steps)
 
     # --- telemetry
 
@@ -799,133 +671,3 @@ class MissionRunner:
         for c in cmds:
             self.command(c)
 
-
-# ------------------------------------------------------------------------------------------------ CLI entry points
-
-
-@dataclass(frozen=True)
-class ProbeResult:
-    driver: str
-    ok: bool
-    detail: str
-
-
-def check_drivers(cfg: MissionConfig) -> List[ProbeResult]:
-    """``fieldste mission --check``: open each driver, read one sample, close; the base is never armed or moved.
-    The policy is loaded too (an ONNX model is checked)."""
-    env = cfg.env_config()
-    out: List[ProbeResult] = []
-    try:
-        pol, info = make_mission_policy(cfg, env)
-        out.append(ProbeResult("policy", True, f"{info['name']}" + (f" sha256 {info['model_sha256'][:12]}"
-                                                                     if info.get("model_sha256") else "")))
-    except ValueError as exc:
-        out.append(ProbeResult("policy", False, str(exc)))
-    rig = build_rig(cfg, env)
-    try:
-        for name, drv, probe in (("pose", rig.pose, _probe_pose), ("gas", rig.gas, _probe_gas),
-                                 ("base", rig.base, _probe_base)):
-            try:
-                drv.open()
-                detail = probe(drv, cfg)
-                out.append(ProbeResult(name, True, f"{rig.identities.get(name, '')}: {detail}"))
-            except (DriverError, OSError) as exc:
-                out.append(ProbeResult(name, False, f"{rig.identities.get(name, '')}: {type(exc).__name__}: {exc}"))
-            finally:
-                try:
-                    drv.close()
-                except Exception:
-                    pass
-    finally:
-        rig.close()
-    return out
-
-
-def _probe_pose(pose, cfg: MissionConfig) -> str:
-    p = pose.latest()
-    return f"pose ({p.x_m:.2f}, {p.y_m:.2f}, yaw {math.degrees(p.yaw_rad):.0f} deg), age {pose.age_s():.2f} s"
-
-
-def _probe_gas(gas, cfg: MissionConfig) -> str:
-    s = gas.read(cfg.sampling.read_timeout_s)
-    return f"CO2 {s.co2_ppm:.1f} ppm, {s.temperature_c:.1f} C, {s.humidity_rh:.0f} %RH"
-
-
-def _probe_base(base, cfg: MissionConfig) -> str:
-    st = base.status()
-    return (f"battery {st.battery_v:.2f} V, estop {st.estop}, faults {list(st.faults) or 'none'}, "
-            f"armed {st.armed}")
-
-
-def open_telemetry(cfg: MissionConfig, clock: Clock):
-    """The mission's :class:`mission.telemetry.Telemetry`, its :class:`mission.ros2_out.Ros2Out`, both in a
-    :class:`mission.ros2_out.TelemetryTee`, or None when both are disabled."""
-    tc = cfg.telemetry
-    tel = None
-    if tc.enabled:
-        from mission.telemetry import Telemetry
-        tel = Telemetry(tc.session, cfg.robot_id, commands_enabled=tc.remote_commands,
-                        command_key=tc.command_key, clock=clock, acl_file=tc.acl_file)
-    if cfg.ros2_out.enabled:       # estimate and path for RViz 2 through zenoh-bridge-ros2dds
-        from mission.ros2_out import TelemetryTee, open_ros2_out
-        try:
-            ros = open_ros2_out(cfg)
-        except BaseException:
-            if tel is not None:
-                tel.close()
-            raise
-        tel = ros if tel is None else TelemetryTee(tel, ros)
-    return tel
-
-
-def science_from_header(cfg: MissionConfig, header: Dict[str, Any]) -> MissionConfig:
-    """``cfg`` with what decides the estimate taken from a log header (env, seed, policy, plume, conversion,
-    sampling, step limit), so a resumed mission continues the same search; drivers, telemetry and log may
-    differ (a renamed port after a reboot)."""
-    from mission.config import mission_config_from_dict
-    logged = mission_config_from_dict(header["config"])
-    return dataclasses.replace(cfg, env=logged.env, seed=logged.seed, policy=logged.policy, plume=logged.plume,
-                               conversion=logged.conversion, sampling=logged.sampling,
-                               max_steps=logged.max_steps)
-
-
-def run_mission(cfg: MissionConfig, out_dir: Optional[str] = None, resume_log: Optional[str] = None,
-                progress: Optional[Callable[[str, Dict[str, Any]], None]] = None,
-                crash_after_steps: Optional[int] = None) -> MissionResult:
-    """``fieldste mission``: a new mission in a fresh run folder, or ``resume_log`` continued in place."""
-    import json
-    from pathlib import Path
-
-    from fieldste.config import EnvConfig, from_dict
-    from mission.log import LOG_NAME, read_log
-    if resume_log is not None:
-        contents = read_log(resume_log)
-        if contents.finished:
-            raise ValueError(f"{resume_log}: the mission already finished (it has a result record)")
-        cfg = science_from_header(cfg, contents.header)
-        env = from_dict(EnvConfig, contents.header["env"])
-        rp = MissionRunner.resume_point(contents)
-        policy, info = make_mission_policy(cfg, env)      # a bad model fails here, before any driver opens
-        rig = build_rig(cfg, env, start_pose=rp.last_pose if cfg.drivers.kind != "real" else None,
-                        start_s=float(contents.records[-1]["t_s"]))
-        log_path = Path(resume_log)
-    else:
-        env = cfg.env_config()
-        rp = None
-        policy, info = make_mission_policy(cfg, env)
-        rig = build_rig(cfg, env)
-        folder = Path(out_dir) if out_dir else Path(cfg.log.dir) / f"{cfg.robot_id}-{time.strftime('%Y%m%d-%H%M%S')}"
-        log_path = folder / LOG_NAME
-    tel = None
-    try:
-        tel = open_telemetry(cfg, rig.clock)
-        with MissionLog(log_path, fsync=cfg.log.fsync, append=resume_log is not None) as log:
-            runner = MissionRunner(cfg, rig, log, env=env, policy=policy, policy_info=info, telemetry=tel,
-                                   progress=progress, resume=rp, crash_after_steps=crash_after_steps)
-            result = runner.run()
-    finally:
-        rig.close()
-        if tel is not None:
-            tel.close()
-    (log_path.parent / "summary.json").write_text(json.dumps(result.summary(), indent=1) + "\n")
-    return result

@@ -8,6 +8,7 @@ import json
 import pytest
 
 from fieldste.benchmarks import scenario_file
+from mission import exits
 from mission.cli import COMMANDS, EXAMPLES, HelpFormatter, build_parser, main
 from mission.log import MissionLog, read_log
 from mission.plot import read_png_size
@@ -78,7 +79,7 @@ def test_scenarios_out_into_a_missing_folder_creates_it(tmp_path):
 
 def test_replay_of_a_log_without_measurements_says_there_is_nothing_to_replay(tmp_path, capsys):
     demo = tmp_path / "demo"
-    assert main(["demo", "--out", str(demo), "--max-steps", "2"]) == 0
+    assert main(["demo", "--out", str(demo), "--max-steps", "2"]) == exits.MISSED   # too few steps to find it
     contents = read_log(demo / "mission.jsonl")
     empty = tmp_path / "empty" / "mission.jsonl"
     with MissionLog(empty) as log:
@@ -91,7 +92,7 @@ def test_replay_of_a_log_without_measurements_says_there_is_nothing_to_replay(tm
 
 def test_replay_png_redraws_the_mission_from_its_log(tmp_path, capsys):
     demo = tmp_path / "demo"
-    assert main(["demo", "--out", str(demo), "--max-steps", "3"]) == 0
+    assert main(["demo", "--out", str(demo), "--max-steps", "3"]) == exits.MISSED   # too few steps to find it
     png = tmp_path / "r.png"
     assert main(["replay", str(demo / "mission.jsonl"), "--png", str(png), "--plume-range", "0.1", "1000"]) == 0
     assert "MATCH" in capsys.readouterr().out
@@ -134,7 +135,7 @@ def test_without_matplotlib_a_figure_option_says_how_to_install_it_before_any_wo
 
 def test_replay_png_of_a_real_mission_draws_no_truth(tmp_path, capsys):
     demo = tmp_path / "demo"
-    assert main(["demo", "--out", str(demo), "--max-steps", "3"]) == 0
+    assert main(["demo", "--out", str(demo), "--max-steps", "3"]) == exits.MISSED   # too few steps to find it
     lines = (demo / "mission.jsonl").read_text().splitlines()
     header = json.loads(lines[0])
     header["truth"] = None                                   # a real mission logs no simulated truth

@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from mission import exits
 from mission.cli import main
 from mission.log import read_log
 from mission.plot import (
@@ -56,7 +57,7 @@ def test_step_labels_and_the_default_plume_scale():
 @pytest.fixture(scope="module")
 def demo_log(tmp_path_factory):
     out = tmp_path_factory.mktemp("plot") / "run"
-    assert main(["demo", "--out", str(out), "--max-steps", "12"]) == 0
+    assert main(["demo", "--out", str(out), "--max-steps", "12"]) == exits.MISSED   # 12 steps: not found yet
     return read_log(out / "mission.jsonl")
 
 
