@@ -1,0 +1,180 @@
+"""The environment side of training: a :class:`Collector` steps the batched env with the actor's weights (numpy,
+no torch) and returns transitions and finished episodes; :func:`collector_main` runs it in its own process.
+
+Protocol (lockstep, one chunk of lag): the learner sends ``("collect", actor_weights)``, then trains while the
+collector steps ``chunk_steps`` batch steps and sends the chunk back. ``("state",)`` returns the collector's whole
+state (env with its filters mid-episode, RNGs, counters) as one picklable object, for the checkpoint; ``("stop",)``
+ends the process. The same seeds give the same run however long each side takes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import pickle
+import traceback
+from typing import Any, Dict, NamedTuple, Optional
+
+import numpy as np
+
+from fieldste.config import EnvConfig, load_env_config
+from fieldste.learn import _envcompat
+from fieldste.learn.config import TrainConfig, variant_reward
+
+LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
+
+
+def actor_forward_numpy(params: Dict[str, np.ndarray], obs: np.ndarray):
+    """The :class:`fieldste.learn.nets.Actor` forward in numpy: (mean, log_std) of u."""
+    h = np.maximum(obs @ params["body.0.weight"].T + params["body.0.bias"], 0.0)
+    h = np.maximum(h @ params["body.2.weight"].T + params["body.2.bias"], 0.0)
+    mean = h @ params["mean.weight"].T + params["mean.bias"]
+    log_std = np.clip(h @ params["log_std.weight"].T + params["log_std.bias"], LOG_STD_MIN, LOG_STD_MAX)
+    return mean, log_std
+
+
+def sample_actions(params: Dict[str, np.ndarray], obs: np.ndarray, rng: np.random.Generator,
+                   deterministic: bool = False) -> np.ndarray:
+    """Actions ``(B, A)`` of the squashed Gaussian (scale 1 for a direction, pi for a heading)."""
+    mean, log_std = actor_forward_numpy(params, obs.astype(np.float32))
+    scale = 1.0 if mean.shape[1] == 2 else np.pi
+    u = mean if deterministic else mean + np.exp(log_std) * rng.standard_normal(mean.shape)
+    return (scale * np.tanh(u)).astype(np.float32)
+
+
+def action_headings(actions: np.ndarray) -> np.ndarray:
+    """Heading (rad) of actions ``(B, A)``: atan2 of a direction, or the 1-D heading itself."""
+    if actions.shape[1] == 2:
+        return np.arctan2(actions[:, 1], actions[:, 0])
+    return actions[:, 0].astype(float)
+
+
+def heading_actions(h: np.ndarray, action_dim: int, rng: np.random.Generator) -> np.ndarray:
+    """Actions for given headings: a point of the unit disk with that heading (radius sqrt(U), so that uniform
+    headings give a uniform disk), or the heading itself wrapped to (-pi, pi]."""
+    if action_dim == 1:
+        return np.angle(np.exp(1j * h)).astype(np.float32)[:, None]
+    r = np.sqrt(rng.uniform(0.0, 1.0, h.shape))
+    return np.stack([r * np.cos(h), r * np.sin(h)], axis=1).astype(np.float32)
+
+
+def training_env_config(env: str | EnvConfig, n_particles: int) -> EnvConfig:
+    cfg = load_env_config(env) if isinstance(env, str) else env
+    return dataclasses.replace(cfg, filter=dataclasses.replace(cfg.filter, n_particles=n_particles))
+
+
+class _RowFilter(NamedTuple):
+    """Row i of the batched filter seen as a B = 1 filter (what the information policies read)."""
+
+    state: Any
+    plume: Any
+
+
+class Collector:
+    """Steps B scenarios; the first ``warmup_steps`` env-steps follow the warm-up policy, then the actor."""
+
+    def __init__(self, env_cfg: EnvConfig, cfg: TrainConfig, variant: str, seed: int):
+        self.cfg = cfg
+        self.env = _envcompat.make_env(env_cfg, cfg.envs, seed, variant_reward(variant))
+        self.rng = np.random.default_rng([seed, 1])
+        self.obs, _ = self.env.reset()
+        self.env_steps = 0
+        self.returns = np.zeros(cfg.envs)
+        self._infotaxis = None
+
+    def _warmup_headings(self) -> np.ndarray:
+        b = self.cfg.envs
+        if self.cfg.warmup_policy == "random":
+            return self.rng.uniform(-np.pi, np.pi, b)
+        from fieldste.policies import make_policy
+        env = self.env
+        if self._infotaxis is None:
+            self._infotaxis = make_policy("infotaxis", env.cfg)
+        out = np.zeros(b)
+        for i in range(b):  # InformationPolicy reads only pf.state.theta / logw and pf.plume
+            view = _RowFilter(dataclasses.replace(env.state, theta=env.state.theta[i:i + 1],
+                                                  logw=env.state.logw[i:i + 1]), env.plume.take([i]))
+            out[i] = self._infotaxis.act(view, env.pos[i])
+        return out
+
+    def collect(self, params: Optional[Dict[str, np.ndarray]], n_steps: int) -> Dict[str, Any]:
+        """``n_steps`` batch steps; returns the transitions (n_steps * B rows) and the finished episodes."""
+        b, a_dim = self.cfg.envs, self.cfg.action_dim
+        obs_l, act_l, rew_l, next_l, term_l = [], [], [], [], []
+        episodes = {"success": [], "travel_m": [], "steps": [], "return": [], "error_m": [], "failure": []}
+        mi_sum = dist_sum = 0.0
+        warm = 0
+        for _ in range(n_steps):
+            if params is None or self.env_steps < self.cfg.warmup_steps:
+                h = self._warmup_headings()
+                act = heading_actions(h, a_dim, self.rng)
+                warm += b
+            else:
+                act = sample_actions(params, self.obs, self.rng)
+                h = action_headings(act)
+            obs2, reward, term, _trunc, info = _envcompat.step(self.env, h)
+            nxt = obs2.copy()
+            ended = info["_final_obs"]
+            nxt[ended] = info["final_obs"][ended]
+            obs_l.append(self.obs)
+            act_l.append(act)
+            rew_l.append(reward)
+            next_l.append(nxt)
+            term_l.append(term)
+            self.returns += reward
+            if "mi" in info:
+                mi_sum += float(np.sum(info["mi"]))
+            if "distance" in info:
+                dist_sum += float(np.sum(info["distance"]))
+            for r in np.nonzero(ended)[0]:
+                episodes["success"].append(bool(info["final_success"][r]))
+                episodes["travel_m"].append(float(info["final_travel_m"][r]))
+                episodes["steps"].append(int(info["final_steps"][r]))
+                episodes["error_m"].append(float(info["final_error_m"][r]))
+                episodes["failure"].append(info["final_failure"][r])
+                episodes["return"].append(float(self.returns[r]))
+                self.returns[r] = 0.0
+            self.obs = obs2
+            self.env_steps += b
+        n = n_steps * b
+        return {"obs": np.concatenate(obs_l), "action": np.concatenate(act_l), "reward": np.concatenate(rew_l),
+                "next_obs": np.concatenate(next_l), "terminated": np.concatenate(term_l), "episodes": episodes,
+                "env_steps": n, "warmup_steps": warm, "mi_sum": mi_sum, "distance_sum": dist_sum}
+
+    def state(self) -> bytes:
+        return pickle.dumps({"env": self.env, "rng": self.rng, "obs": self.obs, "env_steps": self.env_steps,
+                             "returns": self.returns}, protocol=pickle.HIGHEST_PROTOCOL)
+
+    def load_state(self, blob: bytes) -> None:
+        s = pickle.loads(blob)
+        self.env, self.rng, self.obs = s["env"], s["rng"], s["obs"]
+        self.env_steps, self.returns = int(s["env_steps"]), s["returns"]
+
+
+def collector_main(cmd_conn, out_conn, env_cfg: EnvConfig, cfg: TrainConfig, variant: str, seed: int,
+                   state: Optional[bytes]) -> None:
+    """The collector process: serve commands until ``stop`` (or the learner's end of the pipe closes)."""
+    try:
+        import os
+        os.environ.setdefault("OMP_NUM_THREADS", "1")
+        c = Collector(env_cfg, cfg, variant, seed)
+        if state is not None:
+            c.load_state(state)
+        out_conn.send(("ready", c.env.obs_size))
+        while True:
+            try:
+                msg = cmd_conn.recv()
+            except EOFError:
+                return
+            if msg[0] == "collect":
+                out_conn.send(("chunk", c.collect(msg[1], cfg.chunk_steps)))
+            elif msg[0] == "state":
+                out_conn.send(("state", c.state()))
+            else:
+                return
+    except KeyboardInterrupt:
+        return
+    except BaseException:  # noqa: BLE001 - the learner reports it with the traceback
+        try:
+            out_conn.send(("error", traceback.format_exc()))
+        except Exception:  # pragma: no cover
+            pass

@@ -1,0 +1,99 @@
+"""Training configuration (Table II defaults) on the project's strict loader; no torch here.
+
+Every knob the paper leaves open is a field with its choice as the default; docs/conventions.md ("Learning")
+says why, and tests/learn pins each one.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Optional
+
+from fieldste.config import ConfigError, from_dict, load_yaml, read_yaml, rng_field
+
+VARIANTS = ("sac", "ig-sac", "c-sac", "cig-sac")
+"""The four ablation variants of Table III: (sparse | active reward) x (curiosity off | on)."""
+
+
+def variant_reward(variant: str) -> str:
+    """The env reward of a variant: ``sparse`` for sac / c-sac, ``active`` (eq. 23) for ig-sac / cig-sac."""
+    check_variant(variant)
+    return "active" if variant.startswith(("ig-", "cig-")) else "sparse"
+
+
+def variant_curiosity(variant: str) -> bool:
+    """Whether a variant adds the intrinsic reward of eq. 17 (c-sac, cig-sac)."""
+    check_variant(variant)
+    return variant.startswith("c")
+
+
+def check_variant(variant: str) -> None:
+    if variant not in VARIANTS:
+        raise ConfigError(f"--variant: {variant!r} is not one of {list(VARIANTS)}")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """SAC + curiosity hyperparameters. Table II values are the defaults; the rest are fieldste's choices."""
+
+    hidden1: int = rng_field(256, lo=1, hi=4096, doc="first fully connected layer (Table II)")
+    hidden2: int = rng_field(64, lo=1, hi=4096, doc="second fully connected layer (Table II)")
+    lr: float = rng_field(3e-4, lo=1e-7, hi=1.0, doc="actor, critics and temperature learning rate (Table II)")
+    curiosity_lr: float = rng_field(1e-4, lo=1e-7, hi=1.0, doc="curiosity network learning rate (Table II)")
+    buffer_size: int = rng_field(100_000, lo=1, hi=100_000_000, doc="replay buffer capacity (Table II)")
+    batch_size: int = rng_field(256, lo=1, hi=65536, doc="minibatch size (Table II)")
+    curiosity_epsilon: float = rng_field(0.2, lo=0.0, hi=1.0, doc="eq. 18: (1 - eps) L_inv + eps L_fwd")
+    gamma: float = rng_field(0.99, lo=0.0, hi=1.0, doc="discount factor (Table II)")
+    tau: float = rng_field(0.005, lo=0.0, hi=1.0, doc="soft update coefficient (Table II)")
+    eta: float = rng_field(2.5, lo=0.0, hi=1000.0, doc="intrinsic reward weight, eq. 24 (Table II)")
+    # ---- fieldste's choices (docs/conventions.md, "Learning")
+    action: str = field(default="direction", metadata={"choices": ("direction", "heading"),
+                                                        "doc": "2-D tanh direction (heading = atan2) or 1-D pi tanh"})
+    target_entropy: Optional[float] = rng_field(None, lo=-100.0, hi=100.0,
+                                                doc="H~ of eq. 28; null = -(action dimension)")
+    init_alpha: float = rng_field(0.2, lo=1e-6, hi=100.0, doc="initial temperature")
+    curiosity_features: int = rng_field(64, lo=1, hi=4096, doc="size of the curiosity feature phi(s)")
+    intrinsic_norm: bool = field(default=True, metadata={"doc": "divide r_i by a running std (EMA)"})
+    intrinsic_norm_momentum: float = rng_field(0.01, lo=0.0, hi=1.0, doc="EMA rate of the intrinsic std")
+    updates_per_step: float = rng_field(0.125, lo=0.0, hi=64.0,
+                                        doc="gradient updates per env-step (one scenario step); 0.125 = 1 per 8")
+    warmup_steps: int = rng_field(5000, lo=0, hi=100_000_000, doc="env-steps of the warm-up policy before the "
+                                  "actor acts and before learning starts")
+    warmup_policy: str = field(default="random", metadata={"choices": ("random", "infotaxis"),
+                                                           "doc": "behaviour policy of the warm-up steps"})
+    n_particles: int = rng_field(2000, lo=10, hi=1_000_000, doc="particle count of the training env's filter")
+    envs: int = rng_field(16, lo=1, hi=4096, doc="parallel scenarios B of the batched env")
+    chunk_steps: int = rng_field(8, lo=1, hi=100_000, doc="batch steps the collector sends per exchange")
+    checkpoint_minutes: float = rng_field(5.0, lo=0.0, hi=1e6, doc="wall-clock period of checkpoints")
+    log_every_episodes: int = rng_field(100, lo=1, hi=10_000_000, doc="one metrics CSV row per this many episodes")
+    progress_seconds: float = rng_field(10.0, lo=0.0, hi=1e6, doc="period of the progress line")
+
+    def validate(self, path: str) -> None:
+        if self.batch_size > self.buffer_size:
+            raise ConfigError(f"{path + '.' if path else ''}batch_size: {self.batch_size} is larger than "
+                              f"buffer_size {self.buffer_size}")
+
+    @property
+    def action_dim(self) -> int:
+        return 2 if self.action == "direction" else 1
+
+    @property
+    def entropy_target(self) -> float:
+        return float(-self.action_dim) if self.target_entropy is None else float(self.target_entropy)
+
+
+TRAIN_CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
+
+
+def load_train_config(source: Optional[str] = None) -> TrainConfig:
+    """The defaults (``None``), the embedded ``train`` config, or a YAML file; unknown keys and bad values raise
+    :class:`ConfigError` naming the file and key."""
+    if source is None:
+        return TrainConfig()
+    if source == "train":
+        return from_dict(TrainConfig, read_yaml(TRAIN_CONFIG_DIR / "train.yaml"))
+    p = Path(source)
+    if not p.is_file():
+        raise ConfigError(f"training config not found: {p}")
+    return load_yaml(TrainConfig, p)

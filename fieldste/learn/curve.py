@@ -1,0 +1,50 @@
+"""The learning-curve PNG of a run folder, drawn from metrics.csv with matplotlib (Agg) when it is installed;
+without matplotlib the PNG is skipped and a note says so (matplotlib is not a dependency of fieldste)."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+from typing import Dict, List, Optional
+
+PANELS = (("episode/success_rate", "success rate (last 100)"), ("episode/travel_m", "travel of successes (m)"),
+          ("episode/return", "return (last 100)"), ("train/critic_loss", "critic loss"),
+          ("train/alpha", "alpha"), ("reward/intrinsic", "intrinsic reward (raw)"))
+
+
+def read_metrics(path: str | Path) -> Dict[str, List[Optional[float]]]:
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    keys = rows[0].keys() if rows else []
+    return {k: [float(r[k]) if r[k] not in ("", None) else None for r in rows] for k in keys}
+
+
+def write_learning_curve(csv_path: str | Path, png_path: str | Path) -> Optional[Path]:
+    """The PNG path, or None (with no file written) when matplotlib is missing or there are no rows yet."""
+    try:
+        import matplotlib
+        matplotlib.use("Agg")
+        from matplotlib import pyplot as plt
+    except ImportError:
+        note = Path(png_path).with_suffix(".txt")
+        note.write_text("learning_curve.png skipped: matplotlib is not installed (pip install matplotlib); "
+                        "the numbers are in metrics.csv\n")
+        return None
+    m = read_metrics(csv_path) if Path(csv_path).is_file() else {}
+    if not m.get("episodes"):
+        return None
+    fig, axes = plt.subplots(2, 3, figsize=(12, 6))
+    x = m["episodes"]
+    for ax, (key, title) in zip(axes.ravel(), PANELS):
+        pts = [(a, b) for a, b in zip(x, m.get(key, [])) if b is not None]
+        if pts:
+            ax.plot([p[0] for p in pts], [p[1] for p in pts], lw=1.2)
+        ax.set_title(title, fontsize=9)
+        ax.set_xlabel("episodes", fontsize=8)
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    tmp = Path(png_path).with_name(Path(png_path).name + ".tmp.png")
+    fig.savefig(tmp, dpi=80)
+    plt.close(fig)
+    tmp.replace(png_path)
+    return Path(png_path)

@@ -1,0 +1,138 @@
+"""Networks of CIG-SAC (Table II sizes): the squashed-Gaussian :class:`Actor`, the critic :class:`SoftQ` and the
+:class:`Curiosity` module (eq. 15-18).
+
+Action representation (docs/conventions.md, "Learning"): with ``action = "direction"`` (the default) the actor is a
+Gaussian in R^2 squashed by tanh into the square (-1, 1)^2 and the heading is atan2(a_y, a_x), so every heading is an
+interior point of the action space (no seam at +-pi); with ``action = "heading"`` it is 1-D, a = pi tanh(u), where
+west sits at both ends of the range. The curiosity module sees an action as the unit vector (cos h, sin h) of its
+heading, in both representations, so -pi and +pi are the same action for the inverse loss of eq. 15.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+from torch.nn import functional as F
+
+LOG_STD_MIN = -5.0
+LOG_STD_MAX = 2.0
+LOG2 = math.log(2.0)
+
+
+def mlp(n_in: int, hidden1: int, hidden2: int, n_out: int) -> nn.Sequential:
+    """``n_in -> hidden1 -> hidden2 -> n_out`` with ReLU between (Table II: 256, 64)."""
+    return nn.Sequential(nn.Linear(n_in, hidden1), nn.ReLU(), nn.Linear(hidden1, hidden2), nn.ReLU(),
+                         nn.Linear(hidden2, n_out))
+
+
+def headings(action: torch.Tensor) -> torch.Tensor:
+    """Heading (rad) of actions ``(N, A)``: atan2(a_y, a_x) for a 2-D direction, a itself for a 1-D heading."""
+    if action.shape[-1] == 2:
+        return torch.atan2(action[..., 1], action[..., 0])
+    return action[..., 0]
+
+
+def unit_heading(action: torch.Tensor) -> torch.Tensor:
+    """(cos h, sin h) ``(N, 2)`` of the heading of each action: the circular code the curiosity module uses."""
+    h = headings(action)
+    return torch.stack([torch.cos(h), torch.sin(h)], dim=-1)
+
+
+class Actor(nn.Module):
+    """pi(a | s): a diagonal Gaussian on u, squashed a = scale * tanh(u) (scale 1 for a direction, pi for a
+    heading). :meth:`sample` returns (action, log-prob, deterministic action scale * tanh(mean))."""
+
+    def __init__(self, obs_size: int, action_dim: int = 2, hidden1: int = 256, hidden2: int = 64):
+        super().__init__()
+        if action_dim not in (1, 2):
+            raise ValueError(f"action_dim must be 1 (heading) or 2 (direction), got {action_dim}")
+        self.obs_size, self.action_dim = obs_size, action_dim
+        self.body = nn.Sequential(nn.Linear(obs_size, hidden1), nn.ReLU(), nn.Linear(hidden1, hidden2), nn.ReLU())
+        self.mean = nn.Linear(hidden2, action_dim)
+        self.log_std = nn.Linear(hidden2, action_dim)
+        self.scale = 1.0 if action_dim == 2 else math.pi
+
+    def dist_params(self, obs: torch.Tensor):
+        h = self.body(obs)
+        log_std = torch.clamp(self.log_std(h), LOG_STD_MIN, LOG_STD_MAX)
+        return self.mean(h), log_std
+
+    def sample(self, obs: torch.Tensor):
+        mean, log_std = self.dist_params(obs)
+        std = log_std.exp()
+        eps = torch.randn_like(mean)
+        u = mean + std * eps
+        # log N(u; mean, std) - log |d a / d u|, with log(1 - tanh(u)^2) = 2 (log 2 - u - softplus(-2 u))
+        log_prob = (-0.5 * eps.pow(2) - log_std - 0.5 * math.log(2 * math.pi)).sum(-1)
+        log_prob = log_prob - (2.0 * (LOG2 - u - F.softplus(-2.0 * u))).sum(-1) - self.action_dim * math.log(
+            self.scale)
+        return self.scale * torch.tanh(u), log_prob, self.scale * torch.tanh(mean)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        """The deterministic action (what is exported): ``scale * tanh(mean)``, ``(N, A)``."""
+        mean, _ = self.dist_params(obs)
+        return self.scale * torch.tanh(mean)
+
+
+class SoftQ(nn.Module):
+    """Q(s, a): the MLP on the concatenation [s, a]."""
+
+    def __init__(self, obs_size: int, action_dim: int = 2, hidden1: int = 256, hidden2: int = 64):
+        super().__init__()
+        self.net = mlp(obs_size + action_dim, hidden1, hidden2, 1)
+
+    def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        return self.net(torch.cat([obs, action], dim=-1)).squeeze(-1)
+
+
+class Curiosity(nn.Module):
+    """Feature extractor phi, inverse network (eq. 15) and forward network (eq. 16).
+
+    The encoder is trained by the inverse loss only: the forward loss sees detached features, so it cannot
+    shrink phi to make every state predictable (docs/conventions.md). The intrinsic reward (eq. 17) is the
+    forward prediction error per transition, optionally divided by a running (EMA) standard deviation, which is a
+    buffer of this module so it travels in the checkpoint.
+    """
+
+    def __init__(self, obs_size: int, n_features: int = 64, hidden1: int = 256, hidden2: int = 64,
+                 normalise: bool = True, momentum: float = 0.01):
+        super().__init__()
+        self.encoder = nn.Sequential(nn.Linear(obs_size, hidden1), nn.ReLU(), nn.Linear(hidden1, n_features))
+        self.inverse = mlp(2 * n_features, hidden1, hidden2, 2)
+        self.forward_net = mlp(n_features + 2, hidden1, hidden2, n_features)
+        self.normalise, self.momentum = normalise, momentum
+        self.register_buffer("r_var", torch.ones(()))
+        self.register_buffer("r_count", torch.zeros(()))
+
+    def losses(self, obs: torch.Tensor, action: torch.Tensor, next_obs: torch.Tensor):
+        """(L_inv, L_fwd, per-sample forward error): eq. 15 on (cos h, sin h), eq. 16 on detached features."""
+        phi, phi_next = self.encoder(obs), self.encoder(next_obs)
+        target = unit_heading(action)
+        l_inv = F.mse_loss(self.inverse(torch.cat([phi, phi_next], -1)), target)
+        pred = self.forward_net(torch.cat([phi.detach(), target], -1))
+        err = (pred - phi_next.detach()).pow(2).sum(-1)
+        return l_inv, err.mean(), err
+
+    def loss(self, obs, action, next_obs, epsilon: float):
+        """Eq. 18: (1 - eps) L_inv + eps L_fwd; returns (loss, L_inv, L_fwd)."""
+        l_inv, l_fwd, _ = self.losses(obs, action, next_obs)
+        return (1.0 - epsilon) * l_inv + epsilon * l_fwd, l_inv, l_fwd
+
+    @torch.no_grad()
+    def intrinsic_reward(self, obs: torch.Tensor, action: torch.Tensor, next_obs: torch.Tensor,
+                         update_stats: bool = False):
+        """Eq. 17 with the current networks: (raw error, reward used in eq. 24) per transition."""
+        phi, phi_next = self.encoder(obs), self.encoder(next_obs)
+        raw = (self.forward_net(torch.cat([phi, unit_heading(action)], -1)) - phi_next).pow(2).sum(-1)
+        if not self.normalise:
+            return raw, raw
+        if update_stats:
+            var = raw.pow(2).mean()  # second moment: the scale of the reward, not its spread around a mean
+            if self.r_count.item() == 0:
+                self.r_var.copy_(var)
+            else:
+                self.r_var.mul_(1.0 - self.momentum).add_(self.momentum * var)
+            self.r_count.add_(1)
+        return raw, raw / torch.sqrt(self.r_var + 1e-8)

@@ -1,0 +1,190 @@
+"""The SAC update with curiosity, top to bottom beside the paper (eq. 24-28).
+
+One call of :func:`sac_update` on a replay minibatch:
+
+1. intrinsic reward r^i (eq. 17) from the *current* forward network (never stored), total r = r^e + eta r^i (24);
+2. target y = r + gamma (1 - terminated) [min_j Q_target_j(s', a') - alpha log pi(a'|s')], a' ~ pi(.|s') (25);
+3. critic loss sum_j (Q_j(s, a) - y)^2 (26), one Adam step;
+4. actor loss alpha log pi(a|s) - min_j Q_j(s, a), a ~ pi(.|s) (27), one Adam step;
+5. temperature loss -log alpha (log pi(a|s) + H~) (28, the form of Haarnoja et al. 2018b), one Adam step;
+6. curiosity loss (1 - eps) L_inv + eps L_fwd (18), one Adam step (curiosity variants);
+7. soft update of the target critics with tau.
+"""
+
+from __future__ import annotations
+
+import copy
+from typing import Dict, Optional
+
+import numpy as np
+import torch
+
+from fieldste.learn.config import TrainConfig
+from fieldste.learn.nets import Actor, Curiosity, SoftQ
+from fieldste.learn.replay import Batch
+
+
+def _adam(params, lr: float) -> torch.optim.Adam:
+    params = list(params)
+    try:
+        return torch.optim.Adam(params, lr=lr, fused=True)
+    except (RuntimeError, TypeError):  # pragma: no cover - fused Adam unavailable on this build
+        return torch.optim.Adam(params, lr=lr, foreach=True)
+
+
+def soft_td_target(reward: torch.Tensor, terminated: torch.Tensor, next_q1: torch.Tensor, next_q2: torch.Tensor,
+                   next_log_prob: torch.Tensor, alpha, gamma: float) -> torch.Tensor:
+    """Eq. 25: ``r + gamma (1 - terminated) (min(Q1', Q2') - alpha log pi')``. A truncated transition has
+    terminated = 0 and bootstraps from its final observation."""
+    return reward + gamma * (1.0 - terminated) * (torch.min(next_q1, next_q2) - alpha * next_log_prob)
+
+
+def temperature_loss(log_alpha: torch.Tensor, log_prob: torch.Tensor, target_entropy: float) -> torch.Tensor:
+    """Eq. 28: ``E[-alpha (log pi + H~)]`` on log alpha. When the entropy -log pi is below H~, the gradient on
+    log alpha is negative, so a descent step raises alpha."""
+    return -(log_alpha * (log_prob.detach() + target_entropy)).mean()
+
+
+@torch.no_grad()
+def soft_update(target: torch.nn.Module, source: torch.nn.Module, tau: float) -> None:
+    """theta_target <- tau theta + (1 - tau) theta_target."""
+    t = [p for p in target.parameters()]
+    s = [p for p in source.parameters()]
+    torch._foreach_lerp_(t, s, tau)
+
+
+class Agent:
+    """The learner's state: actor, twin critics and their targets, optional curiosity, log alpha, optimisers."""
+
+    def __init__(self, obs_size: int, cfg: TrainConfig, curiosity: bool, seed: int = 0):
+        torch.manual_seed(seed)
+        self.cfg = cfg
+        self.obs_size = obs_size
+        a = cfg.action_dim
+        self.actor = Actor(obs_size, a, cfg.hidden1, cfg.hidden2)
+        self.q1, self.q2 = SoftQ(obs_size, a, cfg.hidden1, cfg.hidden2), SoftQ(obs_size, a, cfg.hidden1, cfg.hidden2)
+        self.q1_target, self.q2_target = copy.deepcopy(self.q1), copy.deepcopy(self.q2)
+        for p in list(self.q1_target.parameters()) + list(self.q2_target.parameters()):
+            p.requires_grad_(False)
+        self.log_alpha = torch.tensor(float(np.log(cfg.init_alpha)), requires_grad=True)
+        self.actor_opt = _adam(self.actor.parameters(), cfg.lr)
+        self.critic_opt = _adam(list(self.q1.parameters()) + list(self.q2.parameters()), cfg.lr)
+        self.alpha_opt = _adam([self.log_alpha], cfg.lr)
+        self.curiosity: Optional[Curiosity] = None
+        self.curiosity_opt = None
+        if curiosity:
+            self.curiosity = Curiosity(obs_size, cfg.curiosity_features, cfg.hidden1, cfg.hidden2,
+                                       cfg.intrinsic_norm, cfg.intrinsic_norm_momentum)
+            self.curiosity_opt = _adam(self.curiosity.parameters(), cfg.curiosity_lr)
+        self.n_updates = 0
+
+    @property
+    def alpha(self) -> float:
+        return float(self.log_alpha.exp())
+
+    def modules(self) -> Dict[str, torch.nn.Module]:
+        out = {"actor": self.actor, "q1": self.q1, "q2": self.q2, "q1_target": self.q1_target,
+               "q2_target": self.q2_target}
+        if self.curiosity is not None:
+            out["curiosity"] = self.curiosity
+        return out
+
+    def optimisers(self) -> Dict[str, torch.optim.Optimizer]:
+        out = {"actor": self.actor_opt, "critic": self.critic_opt, "alpha": self.alpha_opt}
+        if self.curiosity_opt is not None:
+            out["curiosity"] = self.curiosity_opt
+        return out
+
+    def state_dict(self) -> Dict[str, object]:
+        return {"modules": {k: m.state_dict() for k, m in self.modules().items()},
+                "optimisers": {k: o.state_dict() for k, o in self.optimisers().items()},
+                "log_alpha": self.log_alpha.detach().clone(), "n_updates": self.n_updates}
+
+    def load_state_dict(self, state: Dict[str, object]) -> None:
+        mods, opts = self.modules(), self.optimisers()
+        if sorted(state["modules"]) != sorted(mods):
+            raise ValueError(f"checkpoint networks {sorted(state['modules'])} do not match {sorted(mods)}")
+        for k, m in mods.items():
+            m.load_state_dict(state["modules"][k])
+        for k, o in opts.items():
+            o.load_state_dict(state["optimisers"][k])
+        with torch.no_grad():
+            self.log_alpha.copy_(state["log_alpha"])
+        self.n_updates = int(state["n_updates"])
+
+    def actor_numpy(self) -> Dict[str, np.ndarray]:
+        """The actor's weights as numpy arrays, for the collector process (which runs without torch)."""
+        return {k: v.detach().numpy().copy() for k, v in self.actor.state_dict().items()}
+
+
+def to_tensors(batch: Batch) -> Batch:
+    return Batch(*(torch.from_numpy(np.ascontiguousarray(x)) for x in batch))
+
+
+def _set_grad(module: torch.nn.Module, flag: bool) -> None:
+    for p in module.parameters():
+        p.requires_grad_(flag)
+
+
+def sac_update(agent: Agent, batch: Batch) -> Dict[str, float]:
+    """One update of every network on ``batch`` (numpy or torch); returns namespaced metrics."""
+    cfg = agent.cfg
+    b = to_tensors(batch) if isinstance(batch.obs, np.ndarray) else batch
+    alpha = agent.log_alpha.detach().exp()
+    metrics: Dict[str, float] = {}
+
+    # (17, 24) the intrinsic reward with the current forward network; the stored reward stays extrinsic
+    reward = b.reward
+    if agent.curiosity is not None:
+        raw, r_int = agent.curiosity.intrinsic_reward(b.obs, b.action, b.next_obs, update_stats=True)
+        reward = reward + cfg.eta * r_int
+        metrics["reward/intrinsic"] = float(raw.mean())
+        metrics["reward/intrinsic_scaled"] = float(r_int.mean())
+
+    # (25) the soft TD target
+    with torch.no_grad():
+        next_a, next_logp, _ = agent.actor.sample(b.next_obs)
+        y = soft_td_target(reward, b.terminated, agent.q1_target(b.next_obs, next_a),
+                           agent.q2_target(b.next_obs, next_a), next_logp, alpha, cfg.gamma)
+
+    # (26) critics
+    q1, q2 = agent.q1(b.obs, b.action), agent.q2(b.obs, b.action)
+    critic_loss = (q1 - y).pow(2).mean() + (q2 - y).pow(2).mean()
+    agent.critic_opt.zero_grad(set_to_none=True)
+    critic_loss.backward()
+    agent.critic_opt.step()
+
+    # (27) actor, through frozen critics
+    _set_grad(agent.q1, False)
+    _set_grad(agent.q2, False)
+    a, logp, _ = agent.actor.sample(b.obs)
+    actor_loss = (alpha * logp - torch.min(agent.q1(b.obs, a), agent.q2(b.obs, a))).mean()
+    agent.actor_opt.zero_grad(set_to_none=True)
+    actor_loss.backward()
+    agent.actor_opt.step()
+    _set_grad(agent.q1, True)
+    _set_grad(agent.q2, True)
+
+    # (28) temperature
+    alpha_loss = temperature_loss(agent.log_alpha, logp, cfg.entropy_target)
+    agent.alpha_opt.zero_grad(set_to_none=True)
+    alpha_loss.backward()
+    agent.alpha_opt.step()
+
+    # (18) curiosity
+    if agent.curiosity is not None:
+        c_loss, l_inv, l_fwd = agent.curiosity.loss(b.obs, b.action, b.next_obs, cfg.curiosity_epsilon)
+        agent.curiosity_opt.zero_grad(set_to_none=True)
+        c_loss.backward()
+        agent.curiosity_opt.step()
+        metrics.update({"train/curiosity_loss": c_loss.item(), "train/inverse_loss": l_inv.item(),
+                        "train/forward_loss": l_fwd.item()})
+
+    soft_update(agent.q1_target, agent.q1, cfg.tau)
+    soft_update(agent.q2_target, agent.q2, cfg.tau)
+    agent.n_updates += 1
+    metrics.update({"train/critic_loss": critic_loss.item(), "train/actor_loss": actor_loss.item(),
+                    "train/alpha_loss": alpha_loss.item(), "train/alpha": alpha.item(),
+                    "train/entropy": -logp.detach().mean().item(), "train/q_mean": q1.detach().mean().item(),
+                    "reward/extrinsic": float(b.reward.mean())})
+    return metrics

@@ -1,0 +1,399 @@
+"""Training: a learner (this process: torch, one thread) and a collector process (the batched env, numpy),
+exchanging transitions and actor weights over two one-way pipes in lockstep with one chunk of lag, so both cores
+work and the same seed gives the same run (see :mod:`fieldste.learn.collector`).
+
+Run folder ``out/``: ``header.json`` (config, seed, version, commit, resumes), ``metrics.csv`` (one row per
+``log_every_episodes`` episodes, namespaced keys), ``checkpoint.pt`` (atomic; every ``checkpoint_minutes``, on
+SIGTERM, at ``--max-minutes`` and at the end) and ``learning_curve.png`` (when matplotlib is installed).
+"""
+
+from __future__ import annotations
+
+import collections
+import csv
+import datetime
+import json
+import math
+import multiprocessing as mp
+import os
+import signal
+import subprocess
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Dict, List, Optional
+
+import numpy as np
+import torch
+
+import fieldste
+from fieldste.config import ConfigError, EnvConfig, from_dict, to_dict
+from fieldste.learn import _envcompat, checkpoint
+from fieldste.learn.collector import collector_main, training_env_config
+from fieldste.learn.config import TrainConfig, check_variant, variant_curiosity, variant_reward
+from fieldste.learn.replay import ReplayBuffer
+from fieldste.learn.sac import Agent, sac_update
+
+CHECKPOINT = "checkpoint.pt"
+WINDOW = 100
+CSV_KEYS = ("episodes", "env_steps", "updates", "wall_s", "episode/success_rate", "episode/travel_m",
+            "episode/return", "episode/steps", "reward/mi", "reward/distance", "reward/extrinsic",
+            "reward/intrinsic", "reward/intrinsic_scaled", "train/critic_loss", "train/actor_loss",
+            "train/alpha", "train/alpha_loss", "train/entropy", "train/q_mean", "train/curiosity_loss",
+            "train/inverse_loss", "train/forward_loss", "speed/env_steps_per_s", "speed/updates_per_s")
+
+
+class TrainError(RuntimeError):
+    """Training cannot start or continue (the message says why: a run folder mismatch, a dead collector)."""
+
+
+@dataclass
+class TrainResult:
+    reason: str  # "done", "max_minutes" or "signal"
+    episodes: int
+    env_steps: int
+    updates: int
+    wall_s: float
+    checkpoint: Path
+
+
+def git_commit(where: Path) -> str:
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=str(where), capture_output=True, text=True,
+                             timeout=5)
+        return out.stdout.strip() if out.returncode == 0 else "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+class _Collector:
+    """The learner's handle on the collector process."""
+
+    def __init__(self, env_cfg: EnvConfig, cfg: TrainConfig, variant: str, seed: int, state: Optional[bytes]):
+        ctx = mp.get_context("spawn")
+        cmd_r, self.cmd = ctx.Pipe(duplex=False)
+        self.out, out_w = ctx.Pipe(duplex=False)
+        saved = {k: os.environ.get(k) for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")}
+        os.environ.update({k: "1" for k in saved})  # one core for the env; restored below for this process
+        try:
+            self.proc = ctx.Process(target=collector_main, name="fieldste-collector", daemon=True,
+                                    args=(cmd_r, out_w, env_cfg, cfg, variant, seed, state))
+            self.proc.start()
+        finally:
+            for k, v in saved.items():
+                if v is None:
+                    os.environ.pop(k, None)
+                else:
+                    os.environ[k] = v
+        cmd_r.close()
+        out_w.close()
+        self.obs_size = self.recv("ready")
+
+    def recv(self, kind: str):
+        while not self.out.poll(0.5):
+            if not self.proc.is_alive():
+                raise TrainError(f"the collector process died (exit code {self.proc.exitcode})")
+        try:
+            tag, payload = self.out.recv()
+        except EOFError:
+            raise TrainError("the collector process closed its pipe") from None
+        if tag == "error":
+            raise TrainError(f"the collector process failed:\n{payload}")
+        if tag != kind:  # pragma: no cover - a protocol bug
+            raise TrainError(f"collector protocol: expected {kind!r}, got {tag!r}")
+        return payload
+
+    def send(self, *msg) -> None:
+        self.cmd.send(msg)
+
+    def close(self) -> None:
+        try:
+            self.cmd.send(("stop",))
+        except (OSError, ValueError):
+            pass
+        self.proc.join(5.0)
+        if self.proc.is_alive():  # pragma: no cover
+            self.proc.terminate()
+            self.proc.join(5.0)
+        self.cmd.close()
+        self.out.close()
+
+
+class Trainer:
+    """``Trainer(...).run()``: train ``variant`` on ``env`` until ``episodes`` episodes have ended."""
+
+    def __init__(self, env: str, variant: str, episodes: int, seed: int, out: str | Path,
+                 cfg: Optional[TrainConfig] = None, resume: bool = False, max_minutes: Optional[float] = None,
+                 log: Callable[[str], None] = print, clock: Callable[[], float] = time.monotonic):
+        check_variant(variant)
+        if episodes < 1:
+            raise ConfigError(f"--episodes must be >= 1, got {episodes}")
+        if max_minutes is not None and not max_minutes > 0:
+            raise ConfigError(f"--max-minutes must be > 0, got {max_minutes}")
+        self.env_name, self.variant, self.episodes_target, self.seed = env, variant, int(episodes), int(seed)
+        self.out = Path(out)
+        self.max_minutes, self.log, self.clock = max_minutes, log, clock
+        self.ckpt_path = self.out / CHECKPOINT
+        self.stop_requested = False
+        self._state: Optional[dict] = None
+        if resume:
+            if not self.ckpt_path.is_file():
+                raise TrainError(f"--resume: no checkpoint in {self.out} (expected {self.ckpt_path})")
+            self._state = checkpoint.load(self.ckpt_path, ("train_config", "env_config", "agent", "replay",
+                                                           "collector", "counters"))
+            for key, mine in (("variant", variant), ("seed", self.seed)):
+                if self._state[key] != mine:
+                    raise TrainError(f"{self.ckpt_path}: the run was started with {key} {self._state[key]!r}, "
+                                     f"not {mine!r}")
+            saved_cfg = from_dict(TrainConfig, self._state["train_config"])
+            if cfg is not None and cfg != saved_cfg:
+                raise TrainError(f"{self.ckpt_path}: --config differs from the run's training config; resume "
+                                 f"without --config (the checkpoint's config is used)")
+            self.cfg = saved_cfg
+            self.env_cfg = from_dict(EnvConfig, self._state["env_config"])
+        else:
+            if self.ckpt_path.exists():
+                raise TrainError(f"{self.out} already holds a run ({self.ckpt_path}); continue it with --resume "
+                                 f"or choose another --out")
+            self.cfg = cfg if cfg is not None else TrainConfig()
+            self.env_cfg = training_env_config(env, self.cfg.n_particles)
+
+    # ----------------------------------------------------------------------------------------------- state
+    def _setup(self) -> None:
+        cfg = self.cfg
+        st = self._state
+        self.collector = _Collector(self.env_cfg, cfg, self.variant, self.seed, st["collector"] if st else None)
+        self.obs_size = self.collector.obs_size
+        self.agent = Agent(self.obs_size, cfg, variant_curiosity(self.variant), self.seed)
+        self.replay = ReplayBuffer(cfg.buffer_size, self.obs_size, cfg.action_dim)
+        self.rng = np.random.default_rng([self.seed, 2])
+        self.window: Dict[str, collections.deque] = {k: collections.deque(maxlen=WINDOW)
+                                                     for k in ("success", "travel_m", "return", "steps")}
+        self.c = {"episodes": 0, "env_steps": 0, "updates": 0, "wall_s": 0.0, "credit": 0.0, "csv_rows": 0,
+                  "next_row": cfg.log_every_episodes}
+        self.acc: Dict[str, float] = {}
+        self.acc_n: Dict[str, int] = {}
+        if st is None:
+            return
+        if int(st["obs_size"]) != self.obs_size:
+            raise TrainError(f"{self.ckpt_path}: checkpoint observations have {st['obs_size']} features, the env "
+                             f"now has {self.obs_size}")
+        try:
+            self.agent.load_state_dict(st["agent"])
+            self.replay.load_state_dict(checkpoint.tensors_to_arrays(st["replay"]))
+        except (RuntimeError, ValueError, KeyError) as exc:
+            raise TrainError(f"{self.ckpt_path}: does not fit the networks: {str(exc).splitlines()[0][:200]}"
+                             ) from None
+        torch.set_rng_state(st["rng"]["torch"])
+        self.rng.bit_generator.state = st["rng"]["replay"]
+        self.c.update(st["counters"])
+        for k, v in st["window"].items():
+            self.window[k].extend(v)
+        self.acc, self.acc_n = dict(st["acc"]), dict(st["acc_n"])
+
+    def _checkpoint(self) -> None:
+        self.collector.send("state")
+        blob = self.collector.recv("state")
+        st = {"variant": self.variant, "seed": self.seed, "env": self.env_cfg.name,
+              "env_config": to_dict(self.env_cfg), "train_config": to_dict(self.cfg), "obs_size": self.obs_size,
+              "feature_layout": _envcompat.feature_layout(), "action_dim": self.cfg.action_dim,
+              "fieldste_version": fieldste.__version__, "agent": self.agent.state_dict(),
+              "replay": checkpoint.arrays_to_tensors(self.replay.state_dict()),
+              "rng": {"torch": torch.get_rng_state(), "replay": self.rng.bit_generator.state},
+              "collector": blob, "counters": dict(self.c, wall_s=self._wall()),
+              "window": {k: list(v) for k, v in self.window.items()}, "acc": dict(self.acc),
+              "acc_n": dict(self.acc_n)}
+        checkpoint.save_atomic(st, self.ckpt_path)
+        self._last_ckpt = self.clock()
+        from fieldste.learn.curve import write_learning_curve
+        write_learning_curve(self.out / "metrics.csv", self.out / "learning_curve.png")
+
+    def _wall(self) -> float:
+        return self._wall0 + (self.clock() - self._t0)
+
+    # ----------------------------------------------------------------------------------------------- files
+    def _header(self) -> None:
+        p = self.out / "header.json"
+        now = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
+        if self._state is None:
+            self.out.mkdir(parents=True, exist_ok=True)
+            head = {"kind": "fieldste-train", "env": self.env_name, "env_name": self.env_cfg.name,
+                    "variant": self.variant, "reward": variant_reward(self.variant),
+                    "curiosity": variant_curiosity(self.variant), "seed": self.seed,
+                    "episodes": self.episodes_target, "fieldste_version": fieldste.__version__,
+                    "commit": git_commit(Path(__file__).resolve().parent), "started_utc": now,
+                    "train_config": to_dict(self.cfg), "env_config": to_dict(self.env_cfg), "resumes": []}
+            with open(self.out / "metrics.csv", "w", newline="") as f:
+                csv.writer(f).writerow(CSV_KEYS)
+        else:
+            head = json.loads(p.read_text()) if p.is_file() else {}
+            head.setdefault("resumes", []).append({"utc": now, "episodes": int(self.c["episodes"]),
+                                                   "episodes_target": self.episodes_target})
+            self._truncate_csv(int(self.c["csv_rows"]))
+        tmp = p.with_name(p.name + ".tmp")
+        tmp.write_text(json.dumps(head, indent=1) + "\n")
+        os.replace(tmp, p)
+
+    def _truncate_csv(self, rows: int) -> None:
+        """Drop the rows written after the checkpoint (a killed run wrote them; the resumed run rewrites them)."""
+        p = self.out / "metrics.csv"
+        lines = p.read_text().splitlines(keepends=True) if p.is_file() else []
+        keep = lines[:1 + rows] if lines else [",".join(CSV_KEYS) + "\n"]
+        p.write_text("".join(keep))
+
+    def _row(self) -> None:
+        c = self.c
+        row = {"episodes": c["episodes"], "env_steps": c["env_steps"], "updates": c["updates"],
+               "wall_s": round(self._wall(), 3)}
+        row.update(self._window_stats())
+        for k, v in self.acc.items():
+            row[k] = v / max(self.acc_n.get(k, 1), 1)
+        dt = max(self.clock() - self._row_mark[0], 1e-9)
+        row["speed/env_steps_per_s"] = (c["env_steps"] - self._row_mark[1]) / dt
+        row["speed/updates_per_s"] = (c["updates"] - self._row_mark[2]) / dt
+        self._row_mark = (self.clock(), c["env_steps"], c["updates"])
+        with open(self.out / "metrics.csv", "a", newline="") as f:
+            csv.writer(f).writerow(["" if row.get(k) is None else
+                                    (f"{row[k]:.6g}" if isinstance(row[k], float) else row[k]) for k in CSV_KEYS])
+        self.acc, self.acc_n = {}, {}
+        c["csv_rows"] += 1
+
+    def _window_stats(self) -> Dict[str, Optional[float]]:
+        w = self.window
+        if not w["success"]:
+            return {}
+        succ = np.array(w["success"], bool)
+        travel = np.array(w["travel_m"])
+        return {"episode/success_rate": float(succ.mean()),
+                "episode/travel_m": float(travel[succ].mean()) if succ.any() else None,
+                "episode/return": float(np.mean(w["return"])), "episode/steps": float(np.mean(w["steps"]))}
+
+    def _speed(self) -> Dict[str, float]:
+        dt = max(self.clock() - self._speed_t, 1e-9)
+        out = {"speed/env_steps_per_s": (self.c["env_steps"] - self._speed_env) / dt,
+               "speed/updates_per_s": (self.c["updates"] - self._speed_upd) / dt}
+        return out
+
+    def _progress(self) -> None:
+        s = self._window_stats()
+        sp = self._speed()
+        dt = max(self.clock() - self._speed_t, 1e-9)
+        eps = (self.c["episodes"] - self._speed_ep) / dt
+        a = self.agent
+        m = self._last_metrics
+        travel = s.get("episode/travel_m")
+        parts = [f"ep {self.c['episodes']}/{self.episodes_target}", f"{eps:.2f} ep/s",
+                 f"{sp['speed/env_steps_per_s']:.0f} env-steps/s", f"{sp['speed/updates_per_s']:.1f} upd/s",
+                 f"SR(100) {100 * s['episode/success_rate']:.1f}%" if s else "SR(100) -",
+                 f"MTD(100) {travel:.1f} m" if travel is not None else "MTD(100) -",
+                 f"R {s['episode/return']:.2f}" if s else "R -", f"alpha {a.alpha:.4f}"]
+        if m:
+            parts.append(f"critic {m['train/critic_loss']:.3g} actor {m['train/actor_loss']:.3g}")
+            if "train/curiosity_loss" in m:
+                parts.append(f"curiosity {m['train/curiosity_loss']:.3g}")
+        self.log(" | ".join(parts))
+        self._speed_t, self._speed_env = self.clock(), self.c["env_steps"]
+        self._speed_upd, self._speed_ep = self.c["updates"], self.c["episodes"]
+
+    # ----------------------------------------------------------------------------------------------- loop
+    def _absorb(self, chunk: Dict) -> None:
+        cfg, c = self.cfg, self.c
+        self.replay.add(chunk["obs"], chunk["action"], chunk["reward"], chunk["next_obs"], chunk["terminated"])
+        n = chunk["env_steps"]
+        c["env_steps"] += n
+        if c["env_steps"] >= cfg.warmup_steps and len(self.replay) >= cfg.batch_size:
+            c["credit"] += cfg.updates_per_step * (n - chunk["warmup_steps"])  # warm-up steps earn no updates
+        for k, v in (("reward/mi", chunk["mi_sum"]), ("reward/distance", chunk["distance_sum"])):
+            self.acc[k] = self.acc.get(k, 0.0) + v
+            self.acc_n[k] = self.acc_n.get(k, 0) + n
+        ep = chunk["episodes"]
+        for i in range(len(ep["success"])):
+            for k in self.window:
+                self.window[k].append(ep[k][i])
+            c["episodes"] += 1
+            if c["episodes"] >= c["next_row"]:
+                self._row()
+                c["next_row"] += cfg.log_every_episodes
+
+    def _learn(self) -> None:
+        n = int(math.floor(self.c["credit"]))
+        self.c["credit"] -= n
+        for _ in range(n):
+            m = sac_update(self.agent, self.replay.sample(self.cfg.batch_size, self.rng))
+            for k, v in m.items():
+                self.acc[k] = self.acc.get(k, 0.0) + v
+                self.acc_n[k] = self.acc_n.get(k, 0) + 1
+            self._last_metrics = m
+        self.c["updates"] += n
+
+    def request_stop(self, *_args) -> None:
+        self.stop_requested = True
+
+    def run(self) -> TrainResult:
+        torch.set_num_threads(1)
+        self._t0 = self.clock()
+        self._setup()
+        self._wall0 = float(self.c["wall_s"])
+        self._header()
+        self._last_metrics: Dict[str, float] = {}
+        self._speed_t, self._speed_env, self._speed_upd, self._speed_ep = (
+            self.clock(), self.c["env_steps"], self.c["updates"], self.c["episodes"])
+        self._last_ckpt = last_progress = self.clock()
+        self._row_mark = (self.clock(), self.c["env_steps"], self.c["updates"])
+        previous = None
+        if threading.current_thread() is threading.main_thread():
+            previous = signal.signal(signal.SIGTERM, self.request_stop)
+        reason = "done"
+        try:
+            cfg = self.cfg
+            if self.c["episodes"] >= self.episodes_target:
+                self.log(f"{self.out}: already {self.c['episodes']} episodes (target {self.episodes_target})")
+            else:
+                self.collector.send("collect", self._weights())
+                self._learn()  # the updates a checkpoint left pending (none at the start of a run)
+                while True:
+                    chunk = self.collector.recv("chunk")
+                    self._absorb(chunk)
+                    now = self.clock()
+                    if self.c["episodes"] >= self.episodes_target:
+                        break
+                    if self.stop_requested:
+                        reason = "signal"
+                        break
+                    if self.max_minutes is not None and self._wall_since_start() >= 60.0 * self.max_minutes:
+                        reason = "max_minutes"
+                        break
+                    if now - self._last_ckpt >= 60.0 * cfg.checkpoint_minutes:
+                        self._checkpoint()
+                    if now - last_progress >= cfg.progress_seconds:
+                        self._progress()
+                        last_progress = now
+                    self.collector.send("collect", self._weights())
+                    self._learn()
+            self._progress()
+            self._checkpoint()
+        finally:
+            if previous is not None:
+                signal.signal(signal.SIGTERM, previous)
+            self.collector.close()
+        return TrainResult(reason, int(self.c["episodes"]), int(self.c["env_steps"]), int(self.c["updates"]),
+                           self._wall(), self.ckpt_path)
+
+    def _wall_since_start(self) -> float:
+        return self.clock() - self._t0
+
+    def _weights(self) -> Optional[Dict[str, np.ndarray]]:
+        """The actor for the next chunk; None while the warm-up policy acts (no weights to ship)."""
+        if self.c["env_steps"] + self.cfg.chunk_steps * self.cfg.envs <= self.cfg.warmup_steps:
+            return None
+        return self.agent.actor_numpy()
+
+
+def train(env: str, variant: str, episodes: int, seed: int, out: str | Path, cfg: Optional[TrainConfig] = None,
+          resume: bool = False, max_minutes: Optional[float] = None,
+          log: Callable[[str], None] = print) -> TrainResult:
+    return Trainer(env, variant, episodes, seed, out, cfg, resume, max_minutes, log).run()
+
+
+__all__: List[str] = ["Trainer", "TrainResult", "TrainError", "train", "CHECKPOINT"]
