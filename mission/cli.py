@@ -191,6 +191,77 @@ def _replay_run(args: argparse.Namespace) -> int:
 command("replay", "recompute the estimate from a mission log and check it matches")((_replay_args, _replay_run))
 
 
+# ------------------------------------------------------------------------------------------------ train
+def _train_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--env", default="env1", help=f"one of {list(ENV_NAMES)} or a YAML config path")
+    p.add_argument("--variant", default="cig-sac", help="sac, ig-sac, c-sac or cig-sac (Table III)")
+    p.add_argument("--episodes", type=int, default=60000)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", required=True, help="run folder (runs/train/NAME)")
+    p.add_argument("--envs", type=int, default=None, help="parallel scenarios B (default: the config's, 16)")
+    p.add_argument("--config", default=None, help="training config YAML (default: Table II defaults)")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
+    p.add_argument("--max-minutes", type=float, default=None, help="wall-clock budget; ends with a checkpoint")
+
+
+def _train_run(args: argparse.Namespace) -> int:
+    try:
+        from fieldste.learn.checkpoint import CheckpointError
+        from fieldste.learn.config import check_variant, load_train_config
+        from fieldste.learn.trainer import Trainer, TrainError
+    except ImportError as exc:
+        print(f"fieldste train: needs the train extra (pip install 'fieldste[train]'): {exc}", file=sys.stderr)
+        return 2
+    import dataclasses
+    check_variant(args.variant)
+    cfg = load_train_config(args.config) if args.config else None
+    if args.envs is not None:
+        if args.envs < 1:
+            raise ConfigError(f"--envs must be >= 1, got {args.envs}")
+        cfg = dataclasses.replace(cfg or load_train_config(None), envs=args.envs)
+    try:
+        trainer = Trainer(args.env, args.variant, args.episodes, args.seed, args.out, cfg, args.resume,
+                          args.max_minutes, log=lambda line: print(line, flush=True))
+        result = trainer.run()
+    except (TrainError, CheckpointError) as exc:
+        print(f"fieldste train: error: {exc}", file=sys.stderr)
+        return 2
+    print(json.dumps({"reason": result.reason, "episodes": result.episodes, "env_steps": result.env_steps,
+                      "updates": result.updates, "wall_s": round(result.wall_s, 1),
+                      "checkpoint": str(result.checkpoint)}))
+    return 0
+
+
+command("train", "train a CIG-SAC policy (or an ablation variant); --resume continues a run")(
+    (_train_args, _train_run))
+
+
+# ------------------------------------------------------------------------------------------------ export
+def _export_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("checkpoint", help="a training checkpoint (runs/train/NAME/checkpoint.pt)")
+    p.add_argument("--out", required=True, help="the ONNX file to write (models/NAME.onnx)")
+
+
+def _export_run(args: argparse.Namespace) -> int:
+    try:
+        from fieldste.learn.checkpoint import CheckpointError
+        from fieldste.learn.export import export_onnx
+    except ImportError as exc:
+        print(f"fieldste export: needs the train extra (pip install 'fieldste[train]'): {exc}", file=sys.stderr)
+        return 2
+    from fieldste.onnx_policy import PolicyModelError
+    try:
+        meta = export_onnx(args.checkpoint, args.out)
+    except (CheckpointError, PolicyModelError) as exc:
+        print(f"fieldste export: error: {exc}", file=sys.stderr)
+        return 2
+    print(json.dumps({"onnx": args.out, **meta}))
+    return 0
+
+
+command("export", "export a trained policy to ONNX for the robot")((_export_args, _export_run))
+
+
 # ------------------------------------------------------------------------------------------------ main
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="fieldste", description="Gas source term estimation field controller")

@@ -1,0 +1,78 @@
+"""ONNX export of a trained actor: the deterministic policy scale * tanh(mean(s)) to the contract of
+``fieldste/onnx_policy.py`` (input ``obs`` float32 [N, F]; output ``direction`` [N, 2], heading = atan2(y, x), or
+``heading`` [N, 1]), with metadata ``fieldste.feature_layout``, ``fieldste.env``, ``fieldste.variant``,
+``fieldste.action`` and ``fieldste.obs_size``. The written file is checked by building an :class:`OnnxPolicy`.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import warnings
+from pathlib import Path
+from typing import Dict
+
+import torch
+
+from fieldste.config import ConfigError, EnvConfig, from_dict
+from fieldste.learn import _envcompat, checkpoint
+from fieldste.learn.checkpoint import CheckpointError
+from fieldste.learn.config import TrainConfig
+from fieldste.learn.nets import Actor
+
+OUTPUT_NAMES = {2: "direction", 1: "heading"}
+
+
+def actor_from_checkpoint(path: str | Path):
+    """(actor in eval mode, checkpoint dict) from a training checkpoint; :class:`CheckpointError` names the file
+    when it is missing, corrupt, or its actor does not fit its recorded sizes."""
+    st = checkpoint.load(path, ("train_config", "env_config", "agent", "obs_size", "variant"))
+    try:
+        cfg = from_dict(TrainConfig, st["train_config"])
+        actor = Actor(int(st["obs_size"]), cfg.action_dim, cfg.hidden1, cfg.hidden2)
+        actor.load_state_dict(st["agent"]["modules"]["actor"])
+    except (ConfigError, RuntimeError, KeyError, TypeError) as exc:
+        raise CheckpointError(f"{path}: the actor does not fit the checkpoint's sizes: "
+                              f"{str(exc).strip().splitlines()[0][:200]}") from None
+    return actor.eval(), st
+
+
+def export_onnx(checkpoint_path: str | Path, out: str | Path) -> Dict[str, str]:
+    """Write the ONNX model; returns its metadata. The file appears atomically, after it passed OnnxPolicy."""
+    import onnx
+
+    from fieldste.onnx_policy import OnnxPolicy
+
+    actor, st = actor_from_checkpoint(checkpoint_path)
+    env_cfg = from_dict(EnvConfig, st["env_config"])
+    layout_now = _envcompat.feature_layout()
+    if int(st.get("feature_layout", layout_now)) != layout_now:
+        raise CheckpointError(f"{checkpoint_path}: trained on feature layout {st['feature_layout']}, this fieldste "
+                              f"computes layout {layout_now}; the policy would read the wrong features")
+    n_out = actor.action_dim
+    buf = io.BytesIO()
+    dummy = torch.zeros(1, actor.obs_size)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        torch.onnx.export(actor, (dummy,), buf, input_names=["obs"], output_names=[OUTPUT_NAMES[n_out]],
+                          dynamic_axes={"obs": {0: "N"}, OUTPUT_NAMES[n_out]: {0: "N"}}, dynamo=False,
+                          opset_version=17)
+    model = onnx.load_from_string(buf.getvalue())
+    meta = {"fieldste.feature_layout": str(layout_now), "fieldste.env": str(st["env"]),
+            "fieldste.variant": str(st["variant"]), "fieldste.action": OUTPUT_NAMES[n_out],
+            "fieldste.obs_size": str(actor.obs_size), "fieldste.seed": str(st.get("seed", "")),
+            "fieldste.episodes": str(st["counters"].get("episodes", "")) if "counters" in st else ""}
+    for k, v in meta.items():
+        model.metadata_props.add(key=k, value=v)
+    onnx.checker.check_model(model)
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(out.name + ".tmp")
+    tmp.write_bytes(model.SerializeToString())
+    try:
+        OnnxPolicy(tmp, env_cfg)  # the robot's own checks: input name, dtype, feature count, output shape
+    except Exception:
+        tmp.unlink()
+        raise
+    os.replace(tmp, out)
+    return meta

@@ -1,0 +1,70 @@
+"""The training config: Table II defaults, the embedded YAML, strict loading (no torch needed)."""
+
+from __future__ import annotations
+
+import pytest
+
+from fieldste.config import ConfigError
+from fieldste.learn.config import (
+    TRAIN_CONFIG_DIR,
+    VARIANTS,
+    TrainConfig,
+    load_train_config,
+    variant_curiosity,
+    variant_reward,
+)
+
+
+def test_defaults_are_table_ii():
+    c = TrainConfig()
+    assert (c.hidden1, c.hidden2, c.lr, c.curiosity_lr, c.buffer_size, c.batch_size) == (256, 64, 3e-4, 1e-4,
+                                                                                         100_000, 256)
+    assert (c.curiosity_epsilon, c.gamma, c.tau, c.eta) == (0.2, 0.99, 0.005, 2.5)
+
+
+def test_open_choices_defaults():
+    c = TrainConfig()
+    assert c.action == "direction" and c.action_dim == 2
+    assert c.entropy_target == -2.0  # target entropy = -(action dimension)
+    assert c.updates_per_step == 0.125 and c.warmup_steps == 5000 and c.warmup_policy == "random"
+    assert c.n_particles == 2000 and c.envs == 16
+    assert c.intrinsic_norm is True
+    assert TrainConfig(action="heading").entropy_target == -1.0
+
+
+def test_embedded_yaml_equals_the_defaults():
+    assert load_train_config(str(TRAIN_CONFIG_DIR / "train.yaml")) == TrainConfig()
+    assert load_train_config("train") == TrainConfig()
+
+
+def test_unknown_key_names_the_file_and_key(tmp_path):
+    p = tmp_path / "t.yaml"
+    p.write_text("hidden1: 128\nlearning_rate: 0.1\n")
+    with pytest.raises(ConfigError, match=r"t\.yaml.*learning_rate"):
+        load_train_config(str(p))
+
+
+def test_out_of_range_and_bad_choice_are_rejected(tmp_path):
+    p = tmp_path / "t.yaml"
+    p.write_text("gamma: 1.5\n")
+    with pytest.raises(ConfigError, match=r"gamma.*out of range"):
+        load_train_config(str(p))
+    p.write_text("action: angle\n")
+    with pytest.raises(ConfigError, match=r"action.*choose one of"):
+        load_train_config(str(p))
+    p.write_text("batch_size: 512\nbuffer_size: 100\n")
+    with pytest.raises(ConfigError, match="batch_size"):
+        load_train_config(str(p))
+
+
+def test_missing_config_file_is_named(tmp_path):
+    with pytest.raises(ConfigError, match="nope.yaml"):
+        load_train_config(str(tmp_path / "nope.yaml"))
+
+
+def test_variants_are_reward_times_curiosity():
+    table = {v: (variant_reward(v), variant_curiosity(v)) for v in VARIANTS}
+    assert table == {"sac": ("sparse", False), "ig-sac": ("active", False), "c-sac": ("sparse", True),
+                     "cig-sac": ("active", True)}
+    with pytest.raises(ConfigError, match="variant"):
+        variant_reward("ppo")

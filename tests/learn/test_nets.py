@@ -1,0 +1,127 @@
+"""Actor (squashed Gaussian, both action representations), its numpy twin in the collector, and curiosity."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from fieldste.learn.collector import action_headings, actor_forward_numpy, heading_actions, sample_actions  # noqa
+from fieldste.learn.config import TrainConfig  # noqa: E402
+from fieldste.learn.nets import Actor, Curiosity, unit_heading  # noqa: E402
+from fieldste.learn.replay import ReplayBuffer  # noqa: E402
+from fieldste.learn.sac import Agent, sac_update  # noqa: E402
+
+
+@pytest.mark.parametrize("action_dim", [2, 1])
+def test_log_prob_matches_torch_transformed_distribution(action_dim):
+    from torch.distributions import Independent, Normal, TransformedDistribution
+    from torch.distributions.transforms import AffineTransform, TanhTransform
+    torch.manual_seed(0)
+    actor = Actor(6, action_dim, 32, 16)
+    obs = torch.randn(64, 6)
+    torch.manual_seed(1)
+    a, logp, mean_a = actor.sample(obs)
+    mean, log_std = actor.dist_params(obs)
+    scale = 1.0 if action_dim == 2 else math.pi
+    dist = TransformedDistribution(Independent(Normal(mean, log_std.exp()), 1),
+                                   [TanhTransform(), AffineTransform(0.0, scale)])
+    inside = (a.abs() < scale * (1 - 1e-4)).all(-1)
+    assert torch.allclose(logp[inside], dist.log_prob(a)[inside], atol=2e-3)
+    assert torch.allclose(mean_a, actor(obs))
+
+
+def test_numpy_actor_in_the_collector_equals_the_torch_actor():
+    torch.manual_seed(0)
+    actor = Actor(7, 2, 32, 16)
+    params = {k: v.detach().numpy() for k, v in actor.state_dict().items()}
+    obs = np.random.default_rng(0).standard_normal((50, 7)).astype(np.float32)
+    mean, log_std = actor_forward_numpy(params, obs)
+    tm, tl = actor.dist_params(torch.from_numpy(obs))
+    assert np.allclose(mean, tm.detach().numpy(), atol=1e-5) and np.allclose(log_std, tl.detach().numpy(), atol=1e-5)
+    det = sample_actions(params, obs, np.random.default_rng(0), deterministic=True)
+    assert np.allclose(det, actor(torch.from_numpy(obs)).detach().numpy(), atol=1e-5)
+
+
+def test_direction_action_has_no_seam_at_west():
+    """Headings just either side of +-pi come from nearby 2-D actions; their unit codes agree."""
+    a = torch.tensor([[-1.0, 1e-6], [-1.0, -1e-6]])
+    h = action_headings(a.numpy())
+    assert abs(h[0] - math.pi) < 1e-5 and abs(h[1] + math.pi) < 1e-5
+    u = unit_heading(a)
+    assert torch.allclose(u[0], u[1], atol=1e-5)
+    # the 1-D representation: -pi and +pi are the ends of its range, yet the same code for curiosity
+    assert torch.allclose(unit_heading(torch.tensor([[math.pi]])), unit_heading(torch.tensor([[-math.pi]])),
+                          atol=1e-6)
+
+
+def test_warmup_actions_carry_the_heading():
+    h = np.random.default_rng(0).uniform(-np.pi, np.pi, 200)
+    for dim in (1, 2):
+        a = heading_actions(h, dim, np.random.default_rng(1))
+        d = np.angle(np.exp(1j * (action_headings(a) - h)))
+        assert a.shape == (200, dim) and np.abs(d).max() < 1e-5
+        if dim == 2:
+            assert np.all(np.linalg.norm(a, axis=1) <= 1.0)
+
+
+def _transitions(n=128, f=6, seed=0):
+    rng = np.random.default_rng(seed)
+    obs = rng.standard_normal((n, f)).astype(np.float32)
+    act = rng.uniform(-1, 1, (n, 2)).astype(np.float32)
+    nxt = (obs + 0.3 * np.concatenate([act, np.zeros((n, f - 2))], 1)).astype(np.float32)
+    return obs, act, nxt
+
+
+def test_curiosity_losses_are_eq15_to_eq18():
+    torch.manual_seed(0)
+    cur = Curiosity(6, n_features=8, hidden1=32, hidden2=16, normalise=False)
+    obs, act, nxt = (torch.from_numpy(x) for x in _transitions())
+    loss, l_inv, l_fwd = cur.loss(obs, act, nxt, epsilon=0.2)
+    phi, phi2 = cur.encoder(obs), cur.encoder(nxt)
+    h = torch.atan2(act[:, 1], act[:, 0])
+    target = torch.stack([torch.cos(h), torch.sin(h)], -1)
+    inv = ((cur.inverse(torch.cat([phi, phi2], -1)) - target) ** 2).mean()
+    fwd = ((cur.forward_net(torch.cat([phi, target], -1)) - phi2) ** 2).sum(-1).mean()
+    assert torch.allclose(l_inv, inv) and torch.allclose(l_fwd, fwd)
+    assert torch.allclose(loss, 0.8 * inv + 0.2 * fwd)
+    raw, used = cur.intrinsic_reward(obs, act, nxt)
+    assert torch.allclose(raw.mean(), fwd) and torch.equal(raw, used)  # eq. 17 = the per-sample eq. 16
+
+
+def test_encoder_is_trained_by_the_inverse_loss_only():
+    cur = Curiosity(6, n_features=8, hidden1=32, hidden2=16)
+    obs, act, nxt = (torch.from_numpy(x) for x in _transitions())
+    _, l_fwd, _ = cur.losses(obs, act, nxt)
+    l_fwd.backward()
+    assert all(p.grad is None or float(p.grad.abs().sum()) == 0.0 for p in cur.encoder.parameters())
+    assert any(p.grad is not None and float(p.grad.abs().sum()) > 0 for p in cur.forward_net.parameters())
+
+
+def test_intrinsic_reward_changes_with_the_forward_net_while_the_stored_transition_does_not():
+    cfg = TrainConfig(hidden1=32, hidden2=16, batch_size=128, curiosity_lr=1e-3)
+    agent = Agent(6, cfg, curiosity=True, seed=0)
+    obs, act, nxt = _transitions()
+    buf = ReplayBuffer(1000, 6, 2)
+    buf.add(obs, act, np.zeros(128, np.float32), nxt, np.zeros(128, np.float32))
+    stored = buf.reward.copy()
+    batch = buf.sample(128, np.random.default_rng(0))
+    t = [torch.from_numpy(x) for x in (batch.obs, batch.action, batch.next_obs)]
+    before, _ = agent.curiosity.intrinsic_reward(*t)
+    for _ in range(50):
+        sac_update(agent, batch)
+    after, _ = agent.curiosity.intrinsic_reward(*t)
+    assert float(after.mean()) < 0.9 * float(before.mean())  # the forward net learned: less novelty
+    assert np.array_equal(buf.reward, stored)  # the replay buffer holds the extrinsic reward only
+    assert not hasattr(batch, "intrinsic")
+
+
+def test_intrinsic_reward_is_normalised_by_a_running_rms():
+    cur = Curiosity(6, n_features=8, hidden1=32, hidden2=16, normalise=True, momentum=0.5)
+    obs, act, nxt = (torch.from_numpy(x) for x in _transitions())
+    raw, used = cur.intrinsic_reward(obs, act, nxt, update_stats=True)
+    assert torch.allclose(used, raw / torch.sqrt(raw.pow(2).mean() + 1e-8))
+    assert float(cur.r_count) == 1.0

@@ -1,0 +1,87 @@
+"""The SAC update beside the paper: eq. 25 target, terminated vs truncated, eq. 28 sign, soft update."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from fieldste.learn.config import TrainConfig  # noqa: E402
+from fieldste.learn.replay import Batch  # noqa: E402
+from fieldste.learn.sac import Agent, sac_update, soft_td_target, soft_update, temperature_loss  # noqa: E402
+
+
+def test_eq25_target_on_a_hand_made_batch():
+    r = torch.tensor([1.0, 0.0, -5.0, 10.0])
+    term = torch.tensor([0.0, 0.0, 1.0, 1.0])
+    q1 = torch.tensor([2.0, -1.0, 7.0, 3.0])
+    q2 = torch.tensor([3.0, -2.0, 1.0, 4.0])
+    logp = torch.tensor([-1.0, 0.5, 0.0, 2.0])
+    y = soft_td_target(r, term, q1, q2, logp, alpha=0.5, gamma=0.9)
+    # row 0: 1 + 0.9 (min(2, 3) - 0.5 * -1) = 1 + 0.9 * 2.5; row 1: 0.9 (-2 - 0.25); rows 2, 3: terminated
+    assert torch.allclose(y, torch.tensor([1 + 0.9 * 2.5, 0.9 * (-2.25), -5.0, 10.0]))
+
+
+def test_terminated_cuts_the_bootstrap_and_truncated_does_not():
+    """A truncated transition is stored with terminated = 0 (and s' = its final observation): it bootstraps."""
+    q = torch.tensor([4.0])
+    y_trunc = soft_td_target(torch.tensor([0.0]), torch.tensor([0.0]), q, q, torch.tensor([0.0]), 0.1, 0.99)
+    y_term = soft_td_target(torch.tensor([0.0]), torch.tensor([1.0]), q, q, torch.tensor([0.0]), 0.1, 0.99)
+    assert float(y_trunc) == pytest.approx(0.99 * 4.0) and float(y_term) == 0.0
+
+
+def test_critic_regresses_to_the_target_with_terminal_rows():
+    """With terminated = 1 everywhere, Q(s, a) learns the reward itself: the bootstrap is cut in the update."""
+    cfg = TrainConfig(hidden1=32, hidden2=16, batch_size=64, lr=3e-3)
+    agent = Agent(4, cfg, curiosity=False, seed=0)
+    rng = np.random.default_rng(0)
+    obs = rng.standard_normal((64, 4)).astype(np.float32)
+    act = rng.uniform(-1, 1, (64, 2)).astype(np.float32)
+    batch = Batch(obs, act, np.full(64, 3.0, np.float32), obs, np.ones(64, np.float32))
+    for _ in range(300):
+        m = sac_update(agent, batch)
+    q = agent.q1(torch.from_numpy(obs), torch.from_numpy(act))
+    assert m["train/critic_loss"] < 0.05 and float(q.mean()) == pytest.approx(3.0, abs=0.1)
+
+
+@pytest.mark.parametrize("log_prob, rises", [(5.0, True), (-1.0, False)])
+def test_alpha_rises_when_the_entropy_is_below_the_target(log_prob, rises):
+    """Target H~ = -2: entropy -log pi = -5 is below it (alpha rises), entropy 1 is above (alpha falls)."""
+    log_alpha = torch.tensor(0.0, requires_grad=True)
+    opt = torch.optim.SGD([log_alpha], lr=0.1)
+    loss = temperature_loss(log_alpha, torch.full((8,), log_prob), target_entropy=-2.0)
+    opt.zero_grad()
+    loss.backward()
+    opt.step()
+    entropy = -log_prob
+    assert (entropy < -2.0) == rises
+    assert (float(log_alpha) > 0.0) == rises
+
+
+def test_soft_update_moves_targets_by_tau():
+    a, b = torch.nn.Linear(3, 2), torch.nn.Linear(3, 2)
+    before = [p.detach().clone() for p in a.parameters()]
+    soft_update(a, b, 0.25)
+    for p0, pt, ps in zip(before, a.parameters(), b.parameters()):
+        assert torch.allclose(pt, 0.75 * p0 + 0.25 * ps)
+
+
+def test_update_returns_namespaced_metrics_and_moves_the_targets_slowly():
+    cfg = TrainConfig(hidden1=32, hidden2=16, batch_size=32)
+    agent = Agent(5, cfg, curiosity=True, seed=1)
+    t0 = [p.detach().clone() for p in agent.q1_target.parameters()]
+    rng = np.random.default_rng(1)
+    batch = Batch(rng.standard_normal((32, 5)).astype(np.float32), rng.uniform(-1, 1, (32, 2)).astype(np.float32),
+                  rng.standard_normal(32).astype(np.float32), rng.standard_normal((32, 5)).astype(np.float32),
+                  np.zeros(32, np.float32))
+    m = sac_update(agent, batch)
+    for k in ("train/critic_loss", "train/actor_loss", "train/alpha", "train/alpha_loss", "train/entropy",
+              "train/curiosity_loss", "reward/intrinsic", "reward/extrinsic"):
+        assert k in m and math.isfinite(m[k])
+    q1 = list(agent.q1.parameters())
+    for p0, pt, ps in zip(t0, agent.q1_target.parameters(), q1):
+        assert torch.allclose(pt, 0.995 * p0 + 0.005 * ps, atol=1e-6)
+    assert agent.n_updates == 1
