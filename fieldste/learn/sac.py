@@ -80,7 +80,7 @@ class Agent:
 
     @property
     def alpha(self) -> float:
-        return float(self.log_alpha.exp())
+        return float(self.log_alpha.detach().exp())
 
     def modules(self) -> Dict[str, torch.nn.Module]:
         out = {"actor": self.actor, "q1": self.q1, "q2": self.q2, "q1_target": self.q1_target,

@@ -1,0 +1,216 @@
+"""Training runs end to end: checkpoint, SIGKILL, resume, SIGTERM, export to ONNX with parity, bad checkpoints.
+
+Runs use the embedded smoke config (B = 4, 200 particles) on the lab env: seconds each.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+pytest.importorskip("onnx")
+
+from fieldste.config import load_env_config  # noqa: E402
+from fieldste.learn import checkpoint as ckpt  # noqa: E402
+from fieldste.learn.config import TRAIN_CONFIG_DIR, load_train_config  # noqa: E402
+from fieldste.learn.trainer import Trainer, TrainError  # noqa: E402
+
+SMOKE = str(TRAIN_CONFIG_DIR / "train-smoke.yaml")
+FIELDSTE = [sys.executable, "-m", "mission.cli"]
+
+
+def _cli(*args, **kw):
+    return subprocess.run(FIELDSTE + list(args), capture_output=True, text=True, timeout=240, **kw)
+
+
+def _episodes(run: Path) -> int:
+    return int(ckpt.load(run / "checkpoint.pt")["counters"]["episodes"])
+
+
+class FakeClock:
+    """Advances one second per reading: checkpoints and --max-minutes fire after a deterministic number of
+    readings, whatever the machine's speed."""
+
+    def __init__(self):
+        self.t = 0.0
+
+    def __call__(self) -> float:
+        self.t += 1.0
+        return self.t
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory) -> Path:
+    run = tmp_path_factory.mktemp("run") / "smoke"
+    Trainer("lab", "cig-sac", 6, 0, run, load_train_config(SMOKE), log=lambda s: None).run()
+    return run
+
+
+def test_run_folder_holds_header_metrics_checkpoint(trained):
+    head = json.loads((trained / "header.json").read_text())
+    assert head["variant"] == "cig-sac" and head["seed"] == 0 and head["env_name"] == "lab"
+    assert head["train_config"]["n_particles"] == 200 and head["env_config"]["filter"]["n_particles"] == 200
+    assert head["commit"] and head["fieldste_version"]
+    rows = (trained / "metrics.csv").read_text().splitlines()
+    assert rows[0].startswith("episodes,env_steps,updates,wall_s,episode/success_rate")
+    assert "train/critic_loss" in rows[0] and "reward/intrinsic" in rows[0] and len(rows) >= 2
+    st = ckpt.load(trained / "checkpoint.pt")
+    assert st["counters"]["episodes"] >= 6 and st["counters"]["updates"] > 0
+    for k in ("agent", "replay", "rng", "collector", "log_alpha"):
+        assert k in st or k in st["agent"]
+    assert sorted(st["agent"]["optimisers"]) == ["actor", "alpha", "critic", "curiosity"]
+    assert int(st["replay"]["size"]) == st["counters"]["env_steps"]
+
+
+def test_sigkill_then_resume_finishes_the_run(tmp_path):
+    run = tmp_path / "killed"
+    p = subprocess.Popen(FIELDSTE + ["train", "--env", "lab", "--variant", "cig-sac", "--episodes", "10",
+                                     "--seed", "0", "--out", str(run), "--config", SMOKE],
+                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 120
+        while not (run / "checkpoint.pt").exists():
+            assert p.poll() is None and time.monotonic() < deadline, "no checkpoint before the run ended"
+            time.sleep(0.2)
+        time.sleep(1.0)
+    finally:
+        p.send_signal(signal.SIGKILL)
+        p.wait(10)
+    assert p.returncode == -signal.SIGKILL
+    before = _episodes(run)  # the last complete checkpoint loads (a half-written one is only ever *.tmp)
+    assert before < 10
+    out = _cli("train", "--env", "lab", "--variant", "cig-sac", "--episodes", "10", "--seed", "0", "--out",
+               str(run), "--resume")
+    assert out.returncode == 0, out.stderr
+    assert json.loads(out.stdout.strip().splitlines()[-1])["reason"] == "done"
+    assert _episodes(run) >= 10
+    head = json.loads((run / "header.json").read_text())
+    assert len(head["resumes"]) == 1 and head["resumes"][0]["episodes"] == before
+    eps = [int(r.split(",")[0]) for r in (run / "metrics.csv").read_text().splitlines()[1:]]
+    assert eps == sorted(eps) and len(set(eps)) == len(eps)  # rows after the checkpoint were not duplicated
+
+
+def test_sigterm_checkpoints_and_exits_cleanly(tmp_path):
+    run = tmp_path / "term"
+    p = subprocess.Popen(FIELDSTE + ["train", "--env", "lab", "--variant", "ig-sac", "--episodes", "1000",
+                                     "--out", str(run), "--config", SMOKE],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while not (run / "checkpoint.pt").exists() and time.monotonic() < deadline and p.poll() is None:
+        time.sleep(0.2)
+    p.send_signal(signal.SIGTERM)
+    out, err = p.communicate(timeout=60)
+    assert p.returncode == 0, err
+    assert json.loads(out.strip().splitlines()[-1])["reason"] == "signal"
+    assert "Traceback" not in err
+    st = ckpt.load(run / "checkpoint.pt")
+    assert 0 < st["counters"]["episodes"] < 1000
+
+
+def test_resume_reproduces_the_uninterrupted_run(tmp_path):
+    cfg = load_train_config(SMOKE)
+    whole = Trainer("lab", "c-sac", 8, 3, tmp_path / "a", cfg, log=lambda s: None, clock=FakeClock()).run()
+    part = Trainer("lab", "c-sac", 8, 3, tmp_path / "b", cfg, max_minutes=0.5, log=lambda s: None,
+                   clock=FakeClock()).run()
+    assert part.reason == "max_minutes" and part.episodes < 8
+    rest = Trainer("lab", "c-sac", 8, 3, tmp_path / "b", resume=True, log=lambda s: None, clock=FakeClock()).run()
+    assert (rest.episodes, rest.env_steps, rest.updates) == (whole.episodes, whole.env_steps, whole.updates)
+    a = ckpt.load(tmp_path / "a" / "checkpoint.pt")["agent"]["modules"]["actor"]
+    b = ckpt.load(tmp_path / "b" / "checkpoint.pt")["agent"]["modules"]["actor"]
+    assert all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_a_run_folder_is_never_overwritten_and_resume_checks_the_run(tmp_path, trained):
+    with pytest.raises(TrainError, match="--resume"):
+        Trainer("lab", "cig-sac", 6, 0, trained)
+    with pytest.raises(TrainError, match="variant"):
+        Trainer("lab", "sac", 6, 0, trained, resume=True)
+    with pytest.raises(TrainError, match="no checkpoint"):
+        Trainer("lab", "sac", 6, 0, tmp_path / "empty", resume=True)
+
+
+# ------------------------------------------------------------------------------------------------ export
+def test_export_parity_with_onnxruntime_on_1000_observations(trained, tmp_path):
+    import onnxruntime as ort
+
+    from fieldste.learn.export import actor_from_checkpoint
+    onnx_path = tmp_path / "m.onnx"
+    out = _cli("export", str(trained / "checkpoint.pt"), "--out", str(onnx_path))
+    assert out.returncode == 0, out.stderr
+    actor, st = actor_from_checkpoint(trained / "checkpoint.pt")
+    obs = np.random.default_rng(0).uniform(-1.5, 1.5, (1000, st["obs_size"])).astype(np.float32)
+    with torch.no_grad():
+        a = actor(torch.from_numpy(obs)).numpy()
+    sess = ort.InferenceSession(str(onnx_path), providers=["CPUExecutionProvider"])
+    b = sess.run(None, {"obs": obs})[0]
+    assert b.shape == (1000, 2)
+    d = np.angle(np.exp(1j * (np.arctan2(a[:, 1], a[:, 0]) - np.arctan2(b[:, 1], b[:, 0]))))
+    assert np.abs(d).max() < 1e-5
+    meta = sess.get_modelmeta().custom_metadata_map
+    assert meta["fieldste.env"] == "lab" and meta["fieldste.variant"] == "cig-sac"
+    assert int(meta["fieldste.feature_layout"]) >= 1
+
+
+def test_exported_model_runs_as_a_policy(trained, tmp_path):
+    from fieldste.onnx_policy import OnnxPolicy
+    onnx_path = tmp_path / "m.onnx"
+    assert _cli("export", str(trained / "checkpoint.pt"), "--out", str(onnx_path)).returncode == 0
+    pol = OnnxPolicy(onnx_path, load_env_config("lab"))
+    assert pol.output_kind == "vector"
+    out = _cli("evaluate", "--env", "lab", "--policy", f"onnx:{onnx_path}", "--episodes", "2", "--no-progress")
+    assert out.returncode == 0, out.stderr
+
+
+def test_corrupt_or_wrong_size_checkpoint_gives_a_clear_error(trained, tmp_path):
+    good = (trained / "checkpoint.pt").read_bytes()
+    cases = {"garbage.pt": b"not a checkpoint at all", "half.pt": good[: len(good) // 2]}
+    for name, data in cases.items():
+        (tmp_path / name).write_bytes(data)
+    st = ckpt.load(trained / "checkpoint.pt")
+    st["train_config"] = dict(st["train_config"], hidden1=128)  # weights of 64 units, a config of 128
+    ckpt.save_atomic({k: v for k, v in st.items() if k not in ("format", "format_version")},
+                     tmp_path / "wrong.pt")
+    for name in ("garbage.pt", "half.pt", "wrong.pt", "missing.pt"):
+        out = _cli("export", str(tmp_path / name), "--out", str(tmp_path / "x.onnx"))
+        assert out.returncode == 2, (name, out.stderr)
+        assert name in out.stderr and "Traceback" not in out.stderr, out.stderr
+        assert not (tmp_path / "x.onnx").exists()
+
+
+# ------------------------------------------------------------------------------------------------ no torch
+BLOCK_TORCH = """
+import sys, importlib.abc
+class Block(importlib.abc.MetaPathFinder):
+    def find_spec(self, name, path=None, target=None):
+        if name == "torch" or name.startswith("torch.") or name in ("onnxscript",):
+            raise ImportError("torch is hidden for this test")
+sys.meta_path.insert(0, Block())
+"""
+
+
+def test_fieldste_drivers_mission_sim_demo_and_evaluate_work_without_torch(tmp_path):
+    code = BLOCK_TORCH + f"""
+import fieldste, drivers, mission, sim
+import fieldste.learn.config, fieldste.learn.replay, fieldste.learn.collector
+from mission.cli import main
+assert main(["demo", "--out", {str(tmp_path / 'demo')!r}]) == 0
+assert main(["evaluate", "--env", "lab", "--episodes", "2", "--no-progress"]) == 0
+rc = main(["train", "--env", "lab", "--out", {str(tmp_path / 'train')!r}])
+assert rc == 2, rc
+assert "torch" not in sys.modules
+print("ok")
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=240,
+                         env=dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[2])))
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip().endswith("ok")
+    assert "needs the train extra" in out.stderr
