@@ -153,9 +153,12 @@ class Collector:
 def collector_main(cmd_conn, out_conn, env_cfg: EnvConfig, cfg: TrainConfig, variant: str, seed: int,
                    state: Optional[bytes]) -> None:
     """The collector process: serve commands until ``stop`` (or the learner's end of the pipe closes)."""
+    import signal
+    # Ctrl-C and SIGTERM reach the whole process group: the learner handles them (checkpoint, then "stop");
+    # this process ends on "stop" or when the learner's end of the pipe closes (even after a SIGKILL).
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
     try:
-        import os
-        os.environ.setdefault("OMP_NUM_THREADS", "1")
         c = Collector(env_cfg, cfg, variant, seed)
         if state is not None:
             c.load_state(state)
@@ -171,8 +174,6 @@ def collector_main(cmd_conn, out_conn, env_cfg: EnvConfig, cfg: TrainConfig, var
                 out_conn.send(("state", c.state()))
             else:
                 return
-    except KeyboardInterrupt:
-        return
     except BaseException:  # noqa: BLE001 - the learner reports it with the traceback
         try:
             out_conn.send(("error", traceback.format_exc()))

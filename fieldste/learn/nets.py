@@ -87,6 +87,11 @@ class SoftQ(nn.Module):
         return self.net(torch.cat([obs, action], dim=-1)).squeeze(-1)
 
 
+def curiosity_loss(l_inv: torch.Tensor, l_fwd: torch.Tensor, epsilon: float) -> torch.Tensor:
+    """Eq. 18: (1 - eps) L_inv + eps L_fwd."""
+    return (1.0 - epsilon) * l_inv + epsilon * l_fwd
+
+
 class Curiosity(nn.Module):
     """Feature extractor phi, inverse network (eq. 15) and forward network (eq. 16).
 
@@ -116,23 +121,27 @@ class Curiosity(nn.Module):
         return l_inv, err.mean(), err
 
     def loss(self, obs, action, next_obs, epsilon: float):
-        """Eq. 18: (1 - eps) L_inv + eps L_fwd; returns (loss, L_inv, L_fwd)."""
+        """Eq. 18 on a minibatch; returns (loss, L_inv, L_fwd)."""
         l_inv, l_fwd, _ = self.losses(obs, action, next_obs)
-        return (1.0 - epsilon) * l_inv + epsilon * l_fwd, l_inv, l_fwd
+        return curiosity_loss(l_inv, l_fwd, epsilon), l_inv, l_fwd
+
+    @torch.no_grad()
+    def scale(self, raw: torch.Tensor, update_stats: bool = False) -> torch.Tensor:
+        """The reward eq. 24 uses: ``raw`` divided by the running RMS (EMA of the minibatch mean of raw^2)."""
+        if not self.normalise:
+            return raw
+        if update_stats:
+            second = raw.pow(2).mean()  # the scale of the reward, not its spread around a mean
+            if self.r_count.item() == 0:
+                self.r_var.copy_(second)
+            else:
+                self.r_var.mul_(1.0 - self.momentum).add_(self.momentum * second)
+            self.r_count.add_(1)
+        return raw / torch.sqrt(self.r_var + 1e-8)
 
     @torch.no_grad()
     def intrinsic_reward(self, obs: torch.Tensor, action: torch.Tensor, next_obs: torch.Tensor,
                          update_stats: bool = False):
         """Eq. 17 with the current networks: (raw error, reward used in eq. 24) per transition."""
-        phi, phi_next = self.encoder(obs), self.encoder(next_obs)
-        raw = (self.forward_net(torch.cat([phi, unit_heading(action)], -1)) - phi_next).pow(2).sum(-1)
-        if not self.normalise:
-            return raw, raw
-        if update_stats:
-            var = raw.pow(2).mean()  # second moment: the scale of the reward, not its spread around a mean
-            if self.r_count.item() == 0:
-                self.r_var.copy_(var)
-            else:
-                self.r_var.mul_(1.0 - self.momentum).add_(self.momentum * var)
-            self.r_count.add_(1)
-        return raw, raw / torch.sqrt(self.r_var + 1e-8)
+        _, _, raw = self.losses(obs, action, next_obs)
+        return raw, self.scale(raw, update_stats)

@@ -20,7 +20,7 @@ import numpy as np
 import torch
 
 from fieldste.learn.config import TrainConfig
-from fieldste.learn.nets import Actor, Curiosity, SoftQ
+from fieldste.learn.nets import Actor, Curiosity, SoftQ, curiosity_loss
 from fieldste.learn.replay import Batch
 
 
@@ -134,16 +134,24 @@ def sac_update(agent: Agent, batch: Batch) -> Dict[str, float]:
     metrics: Dict[str, float] = {}
 
     # (17, 24) the intrinsic reward with the current forward network; the stored reward stays extrinsic
+    # (the curiosity losses of step 6 are built here: the same current networks give eq. 17's error)
     reward = b.reward
     if agent.curiosity is not None:
-        raw, r_int = agent.curiosity.intrinsic_reward(b.obs, b.action, b.next_obs, update_stats=True)
+        l_inv, l_fwd, err = agent.curiosity.losses(b.obs, b.action, b.next_obs)
+        raw = err.detach()
+        r_int = agent.curiosity.scale(raw, update_stats=True)
         reward = reward + cfg.eta * r_int
         metrics["reward/intrinsic"] = float(raw.mean())
         metrics["reward/intrinsic_scaled"] = float(r_int.mean())
 
+    # one actor pass over [s; s']: a ~ pi(.|s) for eq. 27-28 (with gradient), a' ~ pi(.|s') for eq. 25 (without)
+    n = b.obs.shape[0]
+    a_all, logp_all, _ = agent.actor.sample(torch.cat([b.obs, b.next_obs]))
+    a, logp = a_all[:n], logp_all[:n]
+    next_a, next_logp = a_all[n:].detach(), logp_all[n:].detach()
+
     # (25) the soft TD target
     with torch.no_grad():
-        next_a, next_logp, _ = agent.actor.sample(b.next_obs)
         y = soft_td_target(reward, b.terminated, agent.q1_target(b.next_obs, next_a),
                            agent.q2_target(b.next_obs, next_a), next_logp, alpha, cfg.gamma)
 
@@ -157,7 +165,6 @@ def sac_update(agent: Agent, batch: Batch) -> Dict[str, float]:
     # (27) actor, through frozen critics
     _set_grad(agent.q1, False)
     _set_grad(agent.q2, False)
-    a, logp, _ = agent.actor.sample(b.obs)
     actor_loss = (alpha * logp - torch.min(agent.q1(b.obs, a), agent.q2(b.obs, a))).mean()
     agent.actor_opt.zero_grad(set_to_none=True)
     actor_loss.backward()
@@ -173,7 +180,7 @@ def sac_update(agent: Agent, batch: Batch) -> Dict[str, float]:
 
     # (18) curiosity
     if agent.curiosity is not None:
-        c_loss, l_inv, l_fwd = agent.curiosity.loss(b.obs, b.action, b.next_obs, cfg.curiosity_epsilon)
+        c_loss = curiosity_loss(l_inv, l_fwd, cfg.curiosity_epsilon)
         agent.curiosity_opt.zero_grad(set_to_none=True)
         c_loss.backward()
         agent.curiosity_opt.step()

@@ -341,9 +341,9 @@ class Trainer:
             self.clock(), self.c["env_steps"], self.c["updates"], self.c["episodes"])
         self._last_ckpt = last_progress = self.clock()
         self._row_mark = (self.clock(), self.c["env_steps"], self.c["updates"])
-        previous = None
-        if threading.current_thread() is threading.main_thread():
-            previous = signal.signal(signal.SIGTERM, self.request_stop)
+        previous = {}
+        if threading.current_thread() is threading.main_thread():  # SIGTERM and Ctrl-C: checkpoint and stop
+            previous = {s: signal.signal(s, self.request_stop) for s in (signal.SIGTERM, signal.SIGINT)}
         reason = "done"
         try:
             cfg = self.cfg
@@ -374,8 +374,8 @@ class Trainer:
             self._progress()
             self._checkpoint()
         finally:
-            if previous is not None:
-                signal.signal(signal.SIGTERM, previous)
+            for s, handler in previous.items():
+                signal.signal(s, handler)
             self.collector.close()
         return TrainResult(reason, int(self.c["episodes"]), int(self.c["env_steps"]), int(self.c["updates"]),
                            self._wall(), self.ckpt_path)

@@ -1,0 +1,180 @@
+"""Speed of CIG-SAC training (run on demand, not part of the tests).
+
+    python bench/bench_train.py [--env env1] [--envs 16] [--seconds 90] [--json bench/results/train.json]
+    python bench/bench_train.py --compare --env lab --minutes 3 --ratios 0.0625,0.125,0.25 --actions direction
+
+Part 1 (always): the median time of one full update at minibatch 256 (cig-sac: twin critics, actor, alpha,
+curiosity, target update; and sac without curiosity), single-threaded; the collector's env-steps/s alone (numpy
+actor, B scenarios, Np = n_particles); then a real two-process training run of ``--seconds`` per update-to-data
+ratio, reporting env-steps/s and updates/s measured after the warm-up, and the projected wall time of 60,000
+episodes.
+Part 2 (``--compare``): learning quality after the same wall time: for each ratio (and action representation) a
+run of ``--minutes`` minutes, exported and evaluated with ``fieldste evaluate`` on ``--eval-episodes`` episodes of
+seed 0 (Np = 2000), printing success rate and mean travel distance.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import platform
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import torch  # noqa: E402
+
+from fieldste.learn.collector import Collector, training_env_config  # noqa: E402
+from fieldste.learn.config import TrainConfig  # noqa: E402
+from fieldste.learn.replay import ReplayBuffer  # noqa: E402
+from fieldste.learn.sac import Agent, sac_update  # noqa: E402
+from fieldste.learn.trainer import Trainer  # noqa: E402
+
+
+def update_ms(obs_size: int, curiosity: bool, repeats: int) -> float:
+    cfg = TrainConfig()
+    agent = Agent(obs_size, cfg, curiosity, seed=0)
+    rng = np.random.default_rng(0)
+    buf = ReplayBuffer(20_000, obs_size, 2)
+    n = 20_000
+    buf.add(rng.random((n, obs_size)), rng.uniform(-1, 1, (n, 2)), rng.standard_normal(n),
+            rng.random((n, obs_size)), rng.random(n) < 0.02)
+    for _ in range(10):
+        sac_update(agent, buf.sample(256, rng))
+    times = []
+    for _ in range(repeats):
+        b = buf.sample(256, rng)
+        t0 = time.perf_counter()
+        sac_update(agent, b)
+        times.append(time.perf_counter() - t0)
+    return 1e3 * statistics.median(times)
+
+
+def collector_steps_per_s(env: str, cfg: TrainConfig, seconds: float) -> float:
+    c = Collector(training_env_config(env, cfg.n_particles), dataclasses.replace(cfg, warmup_steps=0), "cig-sac", 0)
+    torch.manual_seed(0)
+    params = Agent(c.env.obs_size, cfg, False).actor_numpy()
+    c.collect(params, 2)
+    t0, n = time.perf_counter(), 0
+    while time.perf_counter() - t0 < seconds:
+        n += c.collect(params, 4)["env_steps"]
+    return n / (time.perf_counter() - t0)
+
+
+def training_speed(env: str, cfg: TrainConfig, seconds: float) -> dict:
+    with tempfile.TemporaryDirectory() as d:
+        tr = Trainer(env, "cig-sac", 10**9, 0, Path(d) / "run", cfg, max_minutes=seconds / 60.0,
+                     log=lambda s: None)
+        res = tr.run()
+        rows = [r.split(",") for r in (Path(d) / "run" / "metrics.csv").read_text().splitlines()]
+    head, body = rows[0], rows[1:]
+    col = {k: i for i, k in enumerate(head)}
+    post = [r for r in body if int(r[col["updates"]]) > 0]
+    out = {"episodes": res.episodes, "env_steps": res.env_steps, "updates": res.updates, "wall_s": res.wall_s}
+    if len(post) >= 2:
+        a, b = post[0], post[-1]
+        dt = float(b[col["wall_s"]]) - float(a[col["wall_s"]])
+        out["env_steps_per_s"] = (int(b[col["env_steps"]]) - int(a[col["env_steps"]])) / dt
+        out["updates_per_s"] = (int(b[col["updates"]]) - int(a[col["updates"]])) / dt
+        out["episodes_per_s"] = (int(b[col["episodes"]]) - int(a[col["episodes"]])) / dt
+        out["projected_60000_episodes_h"] = 60000 / out["episodes_per_s"] / 3600.0
+    return out
+
+
+def compare(args) -> list:
+    import subprocess
+    out = []
+    root = Path(args.runs)
+    grid = [(a, float(r), w) for a in args.actions.split(",") for r in args.ratios.split(",")
+            for w in args.warmup_policies.split(",")]
+    for action, ratio, warm in grid:
+        name = f"{args.env}-{args.variant}-{action}-utd{ratio:g}-{warm}"
+        cfg = dataclasses.replace(TrainConfig(), updates_per_step=ratio, action=action, envs=args.envs,
+                                  n_particles=args.n_particles, warmup_steps=args.warmup,
+                                  warmup_policy=warm, log_every_episodes=50)
+        run = root / name
+        res = Trainer(args.env, args.variant, 10**9, args.seed, run, cfg, max_minutes=args.minutes,
+                      log=lambda s: print("   ", s, flush=True)).run()
+        onnx = run / "policy.onnx"
+        subprocess.run([sys.executable, "-m", "mission.cli", "export", str(run / "checkpoint.pt"), "--out",
+                        str(onnx)], check=True, capture_output=True)
+        js = run / "eval.json"
+        subprocess.run([sys.executable, "-m", "mission.cli", "evaluate", "--env", args.env, "--policy",
+                        f"onnx:{onnx}", "--episodes", str(args.eval_episodes), "--seed", "0", "--no-progress",
+                        "--json", str(js)], check=True, capture_output=True)
+        s = json.loads(js.read_text())
+        row = {"action": action, "updates_per_step": ratio, "warmup_policy": warm, "minutes": args.minutes,
+               "episodes": res.episodes, "env_steps": res.env_steps, "updates": res.updates,
+               "summary": {k: v for k, v in s.items() if not isinstance(v, list)}}
+        print(json.dumps(row), flush=True)
+        out.append(row)
+    return out
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--env", default="env1")
+    p.add_argument("--envs", type=int, default=16)
+    p.add_argument("--n-particles", type=int, default=2000)
+    p.add_argument("--seconds", type=float, default=90.0, help="training seconds per ratio (part 1)")
+    p.add_argument("--ratios", default="0.0625,0.125,0.25")
+    p.add_argument("--repeats", type=int, default=200)
+    p.add_argument("--json", default=None)
+    p.add_argument("--compare", action="store_true")
+    p.add_argument("--minutes", type=float, default=3.0)
+    p.add_argument("--actions", default="direction")
+    p.add_argument("--warmup-policies", default="random")
+    p.add_argument("--variant", default="cig-sac")
+    p.add_argument("--warmup", type=int, default=5000)
+    p.add_argument("--eval-episodes", type=int, default=100)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--runs", default="runs/bench_train")
+    args = p.parse_args(argv)
+    torch.set_num_threads(1)
+    info = {"machine": platform.machine(), "python": platform.python_version(), "torch": torch.__version__,
+            "cpus": os.cpu_count(), "env": args.env, "envs": args.envs, "n_particles": args.n_particles}
+    if args.compare:
+        info["compare"] = compare(args)
+        print(f"\n{'action':10s} {'warm-up':10s} {'UTD':>7s} {'min':>5s} {'episodes':>9s} {'updates':>8s} "
+              f"{'SR %':>6s} {'MTD m':>7s}")
+        for r in info["compare"]:
+            s = r["summary"]
+            print(f"{r['action']:10s} {r['warmup_policy']:10s} {r['updates_per_step']:7g} {r['minutes']:5g} "
+                  f"{r['episodes']:9d} {r['updates']:8d} {100 * s.get('success_rate', float('nan')):6.1f} "
+                  f"{s.get('mean_travel_distance_m') or float('nan'):7.1f}")
+    else:
+        obs = Collector(training_env_config(args.env, 200), TrainConfig(envs=1), "cig-sac", 0).env.obs_size
+        info["update_ms_cig_sac"] = update_ms(obs, True, args.repeats)
+        info["update_ms_sac"] = update_ms(obs, False, args.repeats)
+        cfg = TrainConfig(envs=args.envs, n_particles=args.n_particles, warmup_steps=512, log_every_episodes=16)
+        info["collector_env_steps_per_s"] = collector_steps_per_s(args.env, cfg, min(30.0, args.seconds))
+        info["training"] = {}
+        for r in [float(x) for x in args.ratios.split(",")]:
+            info["training"][str(r)] = training_speed(args.env, dataclasses.replace(cfg, updates_per_step=r),
+                                                      args.seconds)
+        print(f"env {args.env}, B = {args.envs}, Np = {args.n_particles}, F = {obs}, torch {torch.__version__}, "
+              "1 thread per process")
+        print(f"{'what':44s} {'value':>10s}")
+        print(f"{'one full update, cig-sac (ms, median)':44s} {info['update_ms_cig_sac']:10.2f}")
+        print(f"{'one full update, sac (ms, median)':44s} {info['update_ms_sac']:10.2f}")
+        print(f"{'collector alone (env-steps/s)':44s} {info['collector_env_steps_per_s']:10.0f}")
+        for r, t in info["training"].items():
+            for k in ("env_steps_per_s", "updates_per_s", "episodes_per_s", "projected_60000_episodes_h"):
+                if k in t:
+                    print(f"{'training UTD ' + r + ': ' + k:44s} {t[k]:10.2f}")
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(info, indent=1) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
