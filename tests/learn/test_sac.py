@@ -43,7 +43,8 @@ def test_critic_regresses_to_the_target_with_terminal_rows():
     batch = Batch(obs, act, np.full(64, 3.0, np.float32), obs, np.ones(64, np.float32))
     for _ in range(300):
         m = sac_update(agent, batch)
-    q = agent.q1(torch.from_numpy(obs), torch.from_numpy(act))
+    with torch.no_grad():
+        q = agent.q1(torch.from_numpy(obs), torch.from_numpy(act))
     assert m["train/critic_loss"] < 0.05 and float(q.mean()) == pytest.approx(3.0, abs=0.1)
 
 
