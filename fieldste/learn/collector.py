@@ -17,7 +17,7 @@ from typing import Any, Dict, NamedTuple, Optional
 import numpy as np
 
 from fieldste.config import EnvConfig, load_env_config
-from fieldste.learn import _envcompat
+from fieldste.env import BatchSTEEnv
 from fieldste.learn.config import TrainConfig, variant_reward
 
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
@@ -74,7 +74,8 @@ class Collector:
 
     def __init__(self, env_cfg: EnvConfig, cfg: TrainConfig, variant: str, seed: int):
         self.cfg = cfg
-        self.env = _envcompat.make_env(env_cfg, cfg.envs, seed, variant_reward(variant))
+        self.env = BatchSTEEnv(env_cfg, batch_size=cfg.envs, seed=seed, autoreset=True,
+                               reward=variant_reward(variant))
         self.rng = np.random.default_rng([seed, 1])
         self.obs, _ = self.env.reset()
         self.env_steps = 0
@@ -111,10 +112,11 @@ class Collector:
             else:
                 act = sample_actions(params, self.obs, self.rng)
                 h = action_headings(act)
-            obs2, reward, term, _trunc, info = _envcompat.step(self.env, h)
-            nxt = obs2.copy()
-            ended = info["_final_obs"]
-            nxt[ended] = info["final_obs"][ended]
+            obs2, reward, term, _trunc, info = self.env.step(h)
+            nxt = obs2.copy()  # s_{t+1}: the terminal observation for rows that ended (auto-reset, same step)
+            ended = info.get("_final_obs", np.zeros(b, bool))
+            if ended.any():
+                nxt[ended] = info["final_obs"][ended]
             obs_l.append(self.obs)
             act_l.append(act)
             rew_l.append(reward)

@@ -15,7 +15,8 @@ from typing import Dict
 import torch
 
 from fieldste.config import ConfigError, EnvConfig, from_dict
-from fieldste.learn import _envcompat, checkpoint
+from fieldste.features import FEATURE_LAYOUT
+from fieldste.learn import checkpoint
 from fieldste.learn.checkpoint import CheckpointError
 from fieldste.learn.config import TrainConfig
 from fieldste.learn.nets import Actor
@@ -45,7 +46,7 @@ def export_onnx(checkpoint_path: str | Path, out: str | Path) -> Dict[str, str]:
 
     actor, st = actor_from_checkpoint(checkpoint_path)
     env_cfg = from_dict(EnvConfig, st["env_config"])
-    layout_now = _envcompat.feature_layout()
+    layout_now = FEATURE_LAYOUT
     if int(st.get("feature_layout", layout_now)) != layout_now:
         raise CheckpointError(f"{checkpoint_path}: trained on feature layout {st['feature_layout']}, this fieldste "
                               f"computes layout {layout_now}; the policy would read the wrong features")

@@ -29,7 +29,8 @@ import torch
 
 import fieldste
 from fieldste.config import ConfigError, EnvConfig, from_dict, to_dict
-from fieldste.learn import _envcompat, checkpoint
+from fieldste.features import FEATURE_LAYOUT
+from fieldste.learn import checkpoint
 from fieldste.learn.collector import collector_main, training_env_config
 from fieldste.learn.config import TrainConfig, check_variant, variant_curiosity, variant_reward
 from fieldste.learn.replay import ReplayBuffer
@@ -197,7 +198,7 @@ class Trainer:
         blob = self.collector.recv("state")
         st = {"variant": self.variant, "seed": self.seed, "env": self.env_cfg.name,
               "env_config": to_dict(self.env_cfg), "train_config": to_dict(self.cfg), "obs_size": self.obs_size,
-              "feature_layout": _envcompat.feature_layout(), "action_dim": self.cfg.action_dim,
+              "feature_layout": FEATURE_LAYOUT, "action_dim": self.cfg.action_dim,
               "fieldste_version": fieldste.__version__, "agent": self.agent.state_dict(),
               "replay": checkpoint.arrays_to_tensors(self.replay.state_dict()),
               "rng": {"torch": torch.get_rng_state(), "replay": self.rng.bit_generator.state},

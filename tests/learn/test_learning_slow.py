@@ -8,7 +8,6 @@ import pytest
 torch = pytest.importorskip("torch")
 
 from fieldste.env import BatchSTEEnv  # noqa: E402
-from fieldste.learn import _envcompat  # noqa: E402
 from fieldste.learn import checkpoint as ckpt  # noqa: E402
 from fieldste.learn.collector import action_headings, sample_actions, training_env_config  # noqa: E402
 from fieldste.learn.config import TrainConfig  # noqa: E402
@@ -23,9 +22,10 @@ def success_rate(cfg, heading_fn, n: int, seed: int) -> float:
     alive = np.ones(n, bool)
     success = np.zeros(n, bool)
     while alive.any():
-        obs, _, term, trunc, info = _envcompat.step(env, heading_fn(obs))
+        obs, _, term, trunc, info = env.step(heading_fn(obs))
         ended = alive & (term | trunc)
-        success[ended] = info["final_success"][ended]
+        if ended.any():
+            success[ended] = info["final_success"][ended]
         alive &= ~ended
     return float(success.mean())
 

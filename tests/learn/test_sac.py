@@ -59,7 +59,7 @@ def test_alpha_rises_when_the_entropy_is_below_the_target(log_prob, rises):
     opt.step()
     entropy = -log_prob
     assert (entropy < -2.0) == rises
-    assert (float(log_alpha) > 0.0) == rises
+    assert (float(log_alpha.detach()) > 0.0) == rises
 
 
 def test_soft_update_moves_targets_by_tau():
