@@ -149,8 +149,9 @@ class Trainer:
                                      f"not {mine!r}")
             saved_cfg = from_dict(TrainConfig, self._state["train_config"])
             if cfg is not None and cfg != saved_cfg:
-                raise TrainError(f"{self.ckpt_path}: --config differs from the run's training config; resume "
-                                 f"without --config (the checkpoint's config is used)")
+                diff = sorted(k for k, v in to_dict(cfg).items() if to_dict(saved_cfg)[k] != v)
+                raise TrainError(f"{self.ckpt_path}: --config/--envs differ from the run's training config in "
+                                 f"{diff}; resume without them (the checkpoint's config is used)")
             self.cfg = saved_cfg
             self.env_cfg = from_dict(EnvConfig, self._state["env_config"])
         else:
