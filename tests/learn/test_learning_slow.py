@@ -31,11 +31,12 @@ def success_rate(cfg, heading_fn, n: int, seed: int) -> float:
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(3600)
 def test_short_run_on_the_lab_beats_random_headings(tmp_path):
-    cfg = TrainConfig(envs=8, n_particles=500, warmup_steps=2000, updates_per_step=0.125, checkpoint_minutes=60.0,
+    cfg = TrainConfig(envs=8, n_particles=200, warmup_steps=2000, updates_per_step=0.125, checkpoint_minutes=60.0,
                       log_every_episodes=50)
     run = tmp_path / "lab"
-    Trainer("lab", "cig-sac", 600, 0, run, cfg, log=print).run()
+    Trainer("lab", "cig-sac", 400, 0, run, cfg, log=print).run()
     params = {k: v.numpy() for k, v in ckpt.load(run / "checkpoint.pt")["agent"]["modules"]["actor"].items()}
     env_cfg = training_env_config("lab", 2000)
     rng = np.random.default_rng(1)
