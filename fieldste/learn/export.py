@@ -42,7 +42,7 @@ def export_onnx(checkpoint_path: str | Path, out: str | Path) -> Dict[str, str]:
     """Write the ONNX model; returns its metadata. The file appears atomically, after it passed OnnxPolicy."""
     import onnx
 
-    from fieldste.onnx_policy import OnnxPolicy
+    from fieldste.onnx_policy import LAYOUT_KEY, OnnxPolicy
 
     actor, st = actor_from_checkpoint(checkpoint_path)
     env_cfg = from_dict(EnvConfig, st["env_config"])
@@ -59,7 +59,7 @@ def export_onnx(checkpoint_path: str | Path, out: str | Path) -> Dict[str, str]:
                           dynamic_axes={"obs": {0: "N"}, OUTPUT_NAMES[n_out]: {0: "N"}}, dynamo=False,
                           opset_version=17)
     model = onnx.load_from_string(buf.getvalue())
-    meta = {"fieldste.feature_layout": str(layout_now), "fieldste.env": str(st["env"]),
+    meta = {LAYOUT_KEY: str(layout_now), "fieldste.env": str(st["env"]),
             "fieldste.variant": str(st["variant"]), "fieldste.action": OUTPUT_NAMES[n_out],
             "fieldste.obs_size": str(actor.obs_size), "fieldste.seed": str(st.get("seed", "")),
             "fieldste.episodes": str(st["counters"].get("episodes", "")) if "counters" in st else ""}
