@@ -1,0 +1,27 @@
+# The training config of the shipped models (models/*.md name the exact command). Table II, then fieldste's
+# choices; differences from train.yaml are marked "shipped:" with the reason.
+hidden1: 256
+hidden2: 64
+lr: 0.0003
+curiosity_lr: 0.0001
+buffer_size: 100000
+batch_size: 256
+curiosity_epsilon: 0.2
+gamma: 0.99
+tau: 0.005
+eta: 2.5
+action: direction
+target_entropy: null
+init_alpha: 0.2
+curiosity_features: 64
+intrinsic_norm: false          # shipped: the raw forward error (eq. 17), which decays as the forward net learns
+intrinsic_norm_momentum: 0.01
+updates_per_step: 0.125
+warmup_steps: 8000             # shipped: infotaxis demonstrations seed the replay buffer (off-policy SAC)
+warmup_policy: infotaxis
+n_particles: 500               # shipped: a 4x cheaper training filter; evaluation uses the env's 2000
+envs: 16
+chunk_steps: 8
+checkpoint_minutes: 5.0
+log_every_episodes: 100
+progress_seconds: 30.0
