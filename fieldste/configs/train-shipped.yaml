@@ -16,9 +16,11 @@ init_alpha: 0.2
 curiosity_features: 64
 intrinsic_norm: false          # shipped: the raw forward error (eq. 17), which decays as the forward net learns
 intrinsic_norm_momentum: 0.01
-updates_per_step: 0.125
-warmup_steps: 8000             # shipped: infotaxis demonstrations seed the replay buffer (off-policy SAC)
+updates_per_step: 0.25         # shipped: the learner has the spare time (measured: ~17 % of a core at 0.125)
+warmup_steps: 16000            # shipped: infotaxis demonstrations seed the replay buffer (off-policy SAC)
 warmup_policy: infotaxis
+bc_weight: 5.0                 # shipped: behaviour cloning of the demonstrations in the actor loss...
+bc_updates: 60000              # ...decaying linearly to pure SAC over the first 60,000 updates
 n_particles: 500               # shipped: a 4x cheaper training filter; evaluation uses the env's 2000
 envs: 16
 chunk_steps: 8

@@ -99,7 +99,7 @@ class Collector:
     def collect(self, params: Optional[Dict[str, np.ndarray]], n_steps: int) -> Dict[str, Any]:
         """``n_steps`` batch steps; returns the transitions (n_steps * B rows) and the finished episodes."""
         b, a_dim = self.cfg.envs, self.cfg.action_dim
-        obs_l, act_l, rew_l, next_l, term_l = [], [], [], [], []
+        obs_l, act_l, rew_l, next_l, term_l, demo_l = [], [], [], [], [], []
         episodes = {"success": [], "travel_m": [], "steps": [], "return": [], "error_m": [], "failure": []}
         mi_sum = dist_sum = 0.0
         warm = 0
@@ -108,9 +108,11 @@ class Collector:
                 h = self._warmup_headings()
                 act = heading_actions(h, a_dim, self.rng)
                 warm += b
+                demo_l.append(np.full(b, self.cfg.warmup_policy == "infotaxis"))
             else:
                 act = sample_actions(params, self.obs, self.rng)
                 h = action_headings(act)
+                demo_l.append(np.zeros(b, bool))
             obs2, reward, term, _trunc, info = _envcompat.step(self.env, h)
             nxt = obs2.copy()
             ended = info["_final_obs"]
@@ -137,7 +139,8 @@ class Collector:
             self.env_steps += b
         n = n_steps * b
         return {"obs": np.concatenate(obs_l), "action": np.concatenate(act_l), "reward": np.concatenate(rew_l),
-                "next_obs": np.concatenate(next_l), "terminated": np.concatenate(term_l), "episodes": episodes,
+                "next_obs": np.concatenate(next_l), "terminated": np.concatenate(term_l),
+                "demo": np.concatenate(demo_l), "episodes": episodes,
                 "env_steps": n, "warmup_steps": warm, "mi_sum": mi_sum, "distance_sum": dist_sum}
 
     def state(self) -> bytes:

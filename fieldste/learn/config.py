@@ -62,6 +62,10 @@ class TrainConfig:
                                   "actor acts and before learning starts")
     warmup_policy: str = field(default="random", metadata={"choices": ("random", "infotaxis"),
                                                            "doc": "behaviour policy of the warm-up steps"})
+    bc_weight: float = rng_field(0.0, lo=0.0, hi=1e6,
+                                 doc="weight of a behaviour-cloning term on the warm-up (infotaxis) demonstrations in "
+                                 "the actor loss, decaying linearly to 0 over bc_updates; 0 = pure SAC")
+    bc_updates: int = rng_field(0, lo=0, hi=100_000_000, doc="updates over which bc_weight decays to 0")
     n_particles: int = rng_field(2000, lo=10, hi=1_000_000, doc="particle count of the training env's filter")
     envs: int = rng_field(16, lo=1, hi=4096, doc="parallel scenarios B of the batched env")
     chunk_steps: int = rng_field(8, lo=1, hi=100_000, doc="batch steps the collector sends per exchange")
@@ -70,6 +74,9 @@ class TrainConfig:
     progress_seconds: float = rng_field(10.0, lo=0.0, hi=1e6, doc="period of the progress line")
 
     def validate(self, path: str) -> None:
+        if self.bc_weight > 0 and self.warmup_policy != "infotaxis":
+            raise ConfigError(f"{path + '.' if path else ''}bc_weight: behaviour cloning needs demonstrations "
+                              f"(warmup_policy: infotaxis), got warmup_policy {self.warmup_policy!r}")
         if self.batch_size > self.buffer_size:
             raise ConfigError(f"{path + '.' if path else ''}batch_size: {self.batch_size} is larger than "
                               f"buffer_size {self.buffer_size}")

@@ -20,7 +20,7 @@ import numpy as np
 import torch
 
 from fieldste.learn.config import TrainConfig
-from fieldste.learn.nets import Actor, Curiosity, SoftQ
+from fieldste.learn.nets import Actor, Curiosity, SoftQ, unit_heading
 from fieldste.learn.replay import Batch
 
 
@@ -126,8 +126,15 @@ def _set_grad(module: torch.nn.Module, flag: bool) -> None:
         p.requires_grad_(flag)
 
 
-def sac_update(agent: Agent, batch: Batch) -> Dict[str, float]:
-    """One update of every network on ``batch`` (numpy or torch); returns namespaced metrics."""
+def bc_loss(actor: Actor, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+    """Behaviour cloning of demonstrated headings: mean of ||u(actor heading) - u(demo heading)||^2 with u the unit
+    vector (2 - 2 cos of the angle between them: circular, no seam at +-pi)."""
+    return (unit_heading(actor(obs)) - unit_heading(action)).pow(2).sum(-1).mean()
+
+
+def sac_update(agent: Agent, batch: Batch, demo: Optional[Batch] = None, bc_weight: float = 0.0) -> Dict[str, float]:
+    """One update of every network on ``batch`` (numpy or torch); returns namespaced metrics. With ``demo`` and
+    ``bc_weight > 0`` the actor loss adds ``bc_weight`` x :func:`bc_loss` on the demonstrations."""
     cfg = agent.cfg
     b = to_tensors(batch) if isinstance(batch.obs, np.ndarray) else batch
     alpha = agent.log_alpha.detach().exp()
@@ -159,6 +166,12 @@ def sac_update(agent: Agent, batch: Batch) -> Dict[str, float]:
     _set_grad(agent.q2, False)
     a, logp, _ = agent.actor.sample(b.obs)
     actor_loss = (alpha * logp - torch.min(agent.q1(b.obs, a), agent.q2(b.obs, a))).mean()
+    if demo is not None and bc_weight > 0:
+        d = to_tensors(demo) if isinstance(demo.obs, np.ndarray) else demo
+        l_bc = bc_loss(agent.actor, d.obs, d.action)
+        actor_loss = actor_loss + bc_weight * l_bc
+        metrics["train/bc_loss"] = l_bc.item()
+        metrics["train/bc_weight"] = float(bc_weight)
     agent.actor_opt.zero_grad(set_to_none=True)
     actor_loss.backward()
     agent.actor_opt.step()

@@ -167,6 +167,7 @@ class Trainer:
         self.obs_size = self.collector.obs_size
         self.agent = Agent(self.obs_size, cfg, variant_curiosity(self.variant), self.seed)
         self.replay = ReplayBuffer(cfg.buffer_size, self.obs_size, cfg.action_dim)
+        self.demo = ReplayBuffer(max(cfg.warmup_steps, 1), self.obs_size, cfg.action_dim) if cfg.bc_weight > 0 else None
         self.rng = np.random.default_rng([self.seed, 2])
         self.window: Dict[str, collections.deque] = {k: collections.deque(maxlen=WINDOW)
                                                      for k in ("success", "travel_m", "return", "steps")}
@@ -182,6 +183,8 @@ class Trainer:
         try:
             self.agent.load_state_dict(st["agent"])
             self.replay.load_state_dict(checkpoint.tensors_to_arrays(st["replay"]))
+            if self.demo is not None and st.get("demo") is not None:
+                self.demo.load_state_dict(checkpoint.tensors_to_arrays(st["demo"]))
         except (RuntimeError, ValueError, KeyError) as exc:
             raise TrainError(f"{self.ckpt_path}: does not fit the networks: {str(exc).splitlines()[0][:200]}"
                              ) from None
@@ -200,6 +203,7 @@ class Trainer:
               "feature_layout": _envcompat.feature_layout(), "action_dim": self.cfg.action_dim,
               "fieldste_version": fieldste.__version__, "agent": self.agent.state_dict(),
               "replay": checkpoint.arrays_to_tensors(self.replay.state_dict()),
+              "demo": None if self.demo is None else checkpoint.arrays_to_tensors(self.demo.state_dict()),
               "rng": {"torch": torch.get_rng_state(), "replay": self.rng.bit_generator.state},
               "collector": blob, "counters": dict(self.c, wall_s=self._wall()),
               "window": {k: list(v) for k, v in self.window.items()}, "acc": dict(self.acc),
@@ -300,6 +304,10 @@ class Trainer:
     def _absorb(self, chunk: Dict) -> None:
         cfg, c = self.cfg, self.c
         self.replay.add(chunk["obs"], chunk["action"], chunk["reward"], chunk["next_obs"], chunk["terminated"])
+        if self.demo is not None and chunk["demo"].any():
+            d = chunk["demo"]
+            self.demo.add(chunk["obs"][d], chunk["action"][d], chunk["reward"][d], chunk["next_obs"][d],
+                          chunk["terminated"][d])
         n = chunk["env_steps"]
         c["env_steps"] += n
         if c["env_steps"] >= cfg.warmup_steps and len(self.replay) >= cfg.batch_size:
@@ -319,8 +327,14 @@ class Trainer:
     def _learn(self) -> None:
         n = int(math.floor(self.c["credit"]))
         self.c["credit"] -= n
+        cfg = self.cfg
         for _ in range(n):
-            m = sac_update(self.agent, self.replay.sample(self.cfg.batch_size, self.rng))
+            demo, w = None, 0.0
+            if self.demo is not None and len(self.demo) > 0 and cfg.bc_updates > 0:
+                w = cfg.bc_weight * max(0.0, 1.0 - self.agent.n_updates / cfg.bc_updates)
+                if w > 0:
+                    demo = self.demo.sample(cfg.batch_size, self.rng)
+            m = sac_update(self.agent, self.replay.sample(cfg.batch_size, self.rng), demo, w)
             for k, v in m.items():
                 self.acc[k] = self.acc.get(k, 0.0) + v
                 self.acc_n[k] = self.acc_n.get(k, 0) + 1
