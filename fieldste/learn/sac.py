@@ -165,7 +165,12 @@ def sac_update(agent: Agent, batch: Batch, demo: Optional[Batch] = None, bc_weig
     _set_grad(agent.q1, False)
     _set_grad(agent.q2, False)
     a, logp, _ = agent.actor.sample(b.obs)
-    actor_loss = (alpha * logp - torch.min(agent.q1(b.obs, a), agent.q2(b.obs, a))).mean()
+    q_pi = torch.min(agent.q1(b.obs, a), agent.q2(b.obs, a))
+    actor_loss = (alpha * logp - q_pi).mean()
+    if cfg.bc_weight > 0:
+        # with behaviour cloning the SAC term is divided by mean |Q| (as TD3+BC does), so the weight of the
+        # cloning term does not depend on the scale of the returns; Adam makes the division otherwise harmless
+        actor_loss = actor_loss / q_pi.detach().abs().mean().clamp(min=1.0)
     if demo is not None and bc_weight > 0:
         d = to_tensors(demo) if isinstance(demo.obs, np.ndarray) else demo
         l_bc = bc_loss(agent.actor, d.obs, d.action)
