@@ -10,7 +10,8 @@ curiosity_epsilon: 0.2
 gamma: 0.99
 tau: 0.005
 eta: 2.5
-action: direction
+action: heading            # shipped: 1-D pi tanh heading; with the 2-D direction, SAC put the mean at the origin (the radius is free
+                           # and the squashing Jacobian rewards it) and the heading became noise
 target_entropy: null
 init_alpha: 0.2
 curiosity_features: 64
