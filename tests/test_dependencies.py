@@ -25,7 +25,8 @@ JETSON_ENV = {"python_version": "3.8", "python_full_version": "3.8.10", "platfor
               "sys_platform": "linux", "platform_system": "Linux", "os_name": "posix",
               "implementation_name": "cpython", "platform_python_implementation": "CPython", "extra": ""}
 JETSON_PLATFORMS = [f"manylinux_2_{v}_aarch64" for v in range(31, 16, -1)] + ["manylinux2014_aarch64"]
-RUNTIME = {"numpy", "scipy", "onnxruntime", "pyserial", "eclipse-zenoh", "pyyaml"}
+RUNTIME = {"numpy", "scipy", "onnxruntime", "pyserial", "eclipse-zenoh", "pyyaml",
+           "sensirion-i2c-scd30", "sensirion-i2c-driver"}      # the SCD30 on I2C (drivers.scd30.bus: i2c)
 
 
 def runtime_requirements(env: dict) -> list:
