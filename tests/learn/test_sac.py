@@ -86,3 +86,33 @@ def test_update_returns_namespaced_metrics_and_moves_the_targets_slowly():
     for p0, pt, ps in zip(t0, agent.q1_target.parameters(), q1):
         assert torch.allclose(pt, 0.995 * p0 + 0.005 * ps, atol=1e-6)
     assert agent.n_updates == 1
+
+
+def test_behaviour_cloning_loss_is_circular_and_pulls_the_actor_to_the_demonstrated_heading():
+    from fieldste.learn.sac import bc_loss
+    cfg = TrainConfig(hidden1=32, hidden2=16, batch_size=32, action="heading", warmup_policy="infotaxis",
+                      bc_weight=5.0, bc_updates=100)
+    agent = Agent(5, cfg, curiosity=False, seed=2)
+    rng = np.random.default_rng(2)
+    obs = torch.from_numpy(rng.standard_normal((64, 5)).astype(np.float32))
+    with torch.no_grad():
+        own = agent.actor(obs)
+    assert float(bc_loss(agent.actor, obs, own)) == pytest.approx(0.0, abs=1e-10)
+    opposite = own + math.pi
+    assert float(bc_loss(agent.actor, obs, opposite)) == pytest.approx(4.0, abs=1e-5)        # 2 - 2 cos(pi)
+    assert float(bc_loss(agent.actor, obs, own + 2 * math.pi)) == pytest.approx(0.0, abs=1e-5)  # -pi == +pi
+    # a few updates with the cloning term bring the actor's heading to a demonstrated one
+    demo = Batch(obs.numpy(), np.full((64, 1), 2.0, np.float32), np.zeros(64, np.float32), obs.numpy(),
+                 np.zeros(64, np.float32))
+    batch = Batch(rng.standard_normal((32, 5)).astype(np.float32), rng.uniform(-3, 3, (32, 1)).astype(np.float32),
+                  np.zeros(32, np.float32), rng.standard_normal((32, 5)).astype(np.float32), np.zeros(32, np.float32))
+    before = float(bc_loss(agent.actor, obs, torch.full((64, 1), 2.0)))
+    for _ in range(150):
+        m = sac_update(agent, batch, demo, 5.0)
+    assert "train/bc_loss" in m and float(bc_loss(agent.actor, obs, torch.full((64, 1), 2.0))) < 0.3 * before
+
+
+def test_behaviour_cloning_needs_the_infotaxis_warm_up():
+    from fieldste.config import ConfigError, from_dict
+    with pytest.raises(ConfigError, match="bc_weight: behaviour cloning needs demonstrations"):
+        from_dict(TrainConfig, {"bc_weight": 1.0, "bc_updates": 10})
