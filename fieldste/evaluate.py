@@ -113,8 +113,11 @@ def _progress(done: int, total: int, t0: float, succ: int) -> None:
 
 
 def evaluate(env: str, policy: str, scenarios: Sequence[Scenario], seed: int, workers: int = 1,
-             policy_kwargs: Optional[Dict] = None, progress: bool = True, chunk: int = 5) -> Dict:
-    """Run every scenario with ``policy`` and summarise as the JSON of the evaluation CLI."""
+             policy_kwargs: Optional[Dict] = None, progress: bool = True, chunk: int = 5,
+             ray: Optional[str] = None) -> Dict:
+    """Run every scenario with ``policy`` and summarise as the JSON of the evaluation CLI. ``ray`` (a cluster
+    address or ``auto``) runs the chunks as Ray tasks instead of ``workers`` processes (:mod:`fieldste.cluster`):
+    the same JSON, timings aside."""
     policy_kwargs = policy_kwargs or {}
     cfg = load_env_config(env)
     for i, sc in enumerate(scenarios):
@@ -125,9 +128,12 @@ def evaluate(env: str, policy: str, scenarios: Sequence[Scenario], seed: int, wo
     results: List[Dict] = []
     t0 = time.monotonic()
     succ = 0
-    if workers <= 1:
+    pool = None
+    if ray is not None:
+        from fieldste.cluster import ray_map_chunks
+        mapped = ray_map_chunks(ray, _run_chunk, [(cfg,) + c[1:] for c in chunks])
+    elif workers <= 1:
         mapped = map(_run_chunk, chunks)
-        pool = None
     else:
         pool = ProcessPoolExecutor(max_workers=workers)
         mapped = pool.map(_run_chunk, chunks)
@@ -138,6 +144,7 @@ def evaluate(env: str, policy: str, scenarios: Sequence[Scenario], seed: int, wo
             if progress:
                 _progress(len(results), len(items), t0, succ)
     finally:
+        getattr(mapped, "close", lambda: None)()  # the Ray generator cancels the tasks still pending
         if pool is not None:
             pool.shutdown()
     results.sort(key=lambda r: r["index"])

@@ -78,6 +78,10 @@ command("scenarios", "write reproducible scenarios as JSON Lines",
 
 
 # ------------------------------------------------------------------------------------------------ evaluate
+def _ray_arg(p: argparse.ArgumentParser, help_text: str) -> None:
+    p.add_argument("--ray", nargs="?", const="auto", default=None, metavar="ADDRESS|auto", help=help_text)
+
+
 def _evaluate_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--env", default="env1", help=f"one of {list(ENV_NAMES)} or a YAML config path")
     p.add_argument("--policy", default="infotaxis", help="infotaxis, entrotaxis, or onnx:PATH")
@@ -89,6 +93,9 @@ def _evaluate_args(p: argparse.ArgumentParser) -> None:
                    help="JSON Lines scenario file instead of drawing from --seed, or a shipped benchmark name "
                         "(park2022: Park et al. 2022's 1000 test scenarios)")
     p.add_argument("--workers", type=int, default=1, help="processes (the JSON does not depend on it)")
+    _ray_arg(p, "run the episodes as Ray tasks on the cluster at ADDRESS (HOST:PORT, ray://HOST:10001; bare "
+                "--ray: auto, the cluster started on this machine) instead of --workers processes; the same JSON "
+                "(needs the cluster extra)")
     p.add_argument("--headings", type=int, default=None,
                    help="candidate headings of the information policies (>= 1; default: 8)")
     p.add_argument("--json", default=None, metavar="FILE", help="write the summary JSON here (folders created)")
@@ -102,6 +109,8 @@ def _evaluate_run(args: argparse.Namespace) -> int:
     from fieldste.config import load_env_config
     from fieldste.evaluate import PAPER_TABLE_IV, evaluate, format_table, load_scenarios_for
     _positive("--workers", args.workers)
+    if args.ray is not None and args.workers != 1:
+        raise ConfigError("--ray and --workers: choose one (Ray runs one task per CPU of the cluster)")
     if args.headings is not None:
         _positive("--headings", args.headings)
     if args.png:
@@ -110,7 +119,7 @@ def _evaluate_run(args: argparse.Namespace) -> int:
     scs = load_scenarios_for(args.env, args.episodes, args.seed, args.scenarios)
     kwargs = {"n_headings": args.headings} if args.headings is not None else {}
     summary = evaluate(args.env, args.policy, scs, args.seed, workers=args.workers, policy_kwargs=kwargs,
-                       progress=not args.no_progress)
+                       progress=not args.no_progress, ray=args.ray)
     if args.scenarios:
         summary["scenarios_file"] = args.scenarios
     print(format_table(summary))
@@ -301,11 +310,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Optional[List[str]] = None) -> int:
+    from fieldste.cluster import ClusterError
     from mission.plot import PlotUnavailable
     args = build_parser().parse_args(argv)
     try:
         return COMMANDS[args.command][2](args)
-    except (ConfigError, ScenarioError, ValueError, FileNotFoundError, PlotUnavailable) as exc:
+    except (ConfigError, ScenarioError, ValueError, FileNotFoundError, PlotUnavailable, ClusterError) as exc:
         print(f"fieldste {args.command}: error: {exc}", file=sys.stderr)
         return 2
 
