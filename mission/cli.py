@@ -142,6 +142,37 @@ command("evaluate", "evaluate a policy over many episodes (Table IV columns)",
         "--png out/e.png")((_evaluate_args, _evaluate_run))
 
 
+# ------------------------------------------------------------------------------------------------ sweep
+def _sweep_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("sweep", metavar="SWEEP.yaml", help="a sweep file, or a shipped sweep's name (table3: "
+                   "fieldste/configs/sweep-table3.yaml, the paper's Table III)")
+    _ray_arg(p, "the Ray cluster to run the trials on (HOST:PORT, ray://HOST:10001; bare --ray: auto, the "
+                "cluster started on this machine); needs the cluster and train extras")
+    p.add_argument("--check", action="store_true", help="check the sweep file and list its trials; run nothing")
+
+
+def _sweep_run(args: argparse.Namespace) -> int:
+    from mission.sweep import SweepError, load_sweep, run_sweep
+    sweep = load_sweep(args.sweep)
+    if args.check:
+        print(f"{sweep.source}: {len(sweep.trials)} trials into {sweep.root}")
+        for t in sweep.trials:
+            print(f"  {t.key}")
+        return 0
+    if args.ray is None:
+        raise ConfigError("fieldste sweep runs on Ray: give --ray ADDRESS (or bare --ray for the cluster started on "
+                          "this machine with `ray start --head`)")
+    try:
+        return run_sweep(sweep, args.ray, log=lambda line: print(line, flush=True))
+    except SweepError as exc:
+        print(f"fieldste sweep: error: {exc}", file=sys.stderr)
+        return 2
+
+
+command("sweep", "a grid of training runs on a Ray cluster (Ray Tune): train, export, evaluate, one table",
+        "fieldste sweep table3 --ray auto")((_sweep_args, _sweep_run))
+
+
 # ------------------------------------------------------------------------------------------------ monitor
 def _monitor_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--connect", action="append", default=None, metavar="ENDPOINT",
