@@ -291,14 +291,18 @@ def _first_difference(old: Any, new: Any, where: str = "") -> str:
 
 
 # ------------------------------------------------------------------------------------------------ one trial
-def _set_parent_death_signal() -> None:  # pragma: no cover - runs in the child between fork and exec
-    """Linux: SIGTERM this child when the Ray worker that started it dies (a killed trial, a lost driver), so
-    the trainer checkpoints and stops instead of training on as an orphan beside the retried trial."""
+def _parent_death_signal() -> Optional[Callable[[], None]]:
+    """Linux: a ``preexec_fn`` that has the child get SIGTERM when the Ray worker thread that started it dies (a
+    killed trial, a lost driver), so the trainer checkpoints and stops instead of training on as an orphan beside
+    the retried trial. None elsewhere."""
+    if not sys.platform.startswith("linux"):
+        return None
     try:
         import ctypes
-        ctypes.CDLL(None).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-    except (OSError, AttributeError):
-        pass
+        prctl = ctypes.CDLL(None, use_errno=True).prctl
+    except (OSError, AttributeError):  # pragma: no cover
+        return None
+    return lambda: prctl(1, int(signal.SIGTERM))  # 1 = PR_SET_PDEATHSIG
 
 
 @contextlib.contextmanager
@@ -330,16 +334,15 @@ def _fieldste(args: List[str]) -> List[str]:
 
 
 def _run_child(cmd: List[str], log: Path, lock_fd: int, poll: Callable[[], None], poll_s: float = 2.0,
-               sleep: Callable[[float], None] = time.sleep) -> Tuple[int, str]:
+               sleep: Callable[[float], None] = time.sleep) -> Tuple[int, List[str]]:
     """Run ``cmd`` with its output appended to ``log``; ``poll()`` every ``poll_s`` while it runs. Returns the
-    exit code and the last line it printed."""
+    exit code and the lines it printed."""
     with open(log, "ab") as out:
         out.write(("$ " + " ".join(cmd) + "\n").encode())
         out.flush()
         start = out.tell()
         proc = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                pass_fds=(lock_fd,), preexec_fn=_set_parent_death_signal if os.name == "posix"
-                                else None)
+                                pass_fds=(lock_fd,), preexec_fn=_parent_death_signal())
         try:
             while proc.poll() is None:
                 poll()
@@ -355,7 +358,25 @@ def _run_child(cmd: List[str], log: Path, lock_fd: int, poll: Callable[[], None]
     with open(log, "rb") as f:
         f.seek(start)
         lines = [x for x in f.read().decode(errors="replace").splitlines() if x.strip()]
-    return proc.returncode, (lines[-1] if lines else "")
+    return proc.returncode, lines
+
+
+def _run_child_last(cmd: List[str], log: Path, lock_fd: int, poll: Callable[[], None]) -> Tuple[int, str]:
+    rc, lines = _run_child(cmd, log, lock_fd, poll)
+    return rc, (lines[-1] if lines else "")
+
+
+def _train_result(lines: List[str]) -> Optional[Dict[str, Any]]:
+    """The JSON line ``fieldste train`` prints last (``reason``, ``episodes``...), or None."""
+    for line in reversed(lines):
+        if line.startswith("{"):
+            try:
+                d = json.loads(line)
+            except json.JSONDecodeError:
+                continue
+            if isinstance(d, dict) and "reason" in d:
+                return d
+    return None
 
 
 def _last_metrics(run: Path) -> Dict[str, str]:
@@ -394,25 +415,26 @@ def run_trial(spec: Dict[str, Any], report: Callable[[Dict[str, Any]], None] = l
                 used = (_number(_last_metrics(run).get("wall_s")) or 0.0) / 60.0
                 cmd += ["--max-minutes", f"{max(spec['max_minutes'] - used, 1e-3):.4f}"]
 
+            seen = [None]
+
             def progress() -> None:
                 m = _last_metrics(run)
-                if m:
+                if m and m.get("episodes") != seen[0]:
+                    seen[0] = m.get("episodes")
                     report({"phase": "train", "episodes": _number(m.get("episodes")),
                             "success_rate_100": _number(m.get("episode/success_rate")),
                             "travel_m_100": _number(m.get("episode/travel_m"))})
 
-            rc, last = _run_child(_fieldste(cmd), log, lock_fd, progress)
-            try:
-                result = json.loads(last) if rc == 0 else None
-            except json.JSONDecodeError:
-                result = None
-            if rc != 0 or not isinstance(result, dict) or result.get("reason") not in ("done", "max_minutes"):
+            rc, lines = _run_child(_fieldste(cmd), log, lock_fd, progress)
+            last = lines[-1] if lines else ""
+            result = _train_result(lines) if rc == 0 else None
+            if result is None or result.get("reason") not in ("done", "max_minutes"):
                 raise SweepError(f"{spec['key']}: fieldste train ended with exit code {rc} ({last[-300:]}); see "
                                  f"{log}")
             _write_atomic(done_file, json.dumps(result) + "\n")
         model = run / "model.onnx"
         if not model.is_file():
-            rc, last = _run_child(_fieldste(["export", str(run / "checkpoint.pt"), "--out", str(model)]), log,
+            rc, last = _run_child_last(_fieldste(["export", str(run / "checkpoint.pt"), "--out", str(model)]), log,
                                   lock_fd, lambda: None)
             if rc != 0:
                 raise SweepError(f"{spec['key']}: fieldste export ended with exit code {rc} ({last[-300:]}); see "
@@ -427,7 +449,7 @@ def run_trial(spec: Dict[str, Any], report: Callable[[Dict[str, Any]], None] = l
             if ev.get("scenarios"):
                 cmd += ["--scenarios", ev["scenarios"]]
             report({"phase": "evaluate"})
-            rc, last = _run_child(_fieldste(cmd), log, lock_fd, lambda: None)
+            rc, last = _run_child_last(_fieldste(cmd), log, lock_fd, lambda: None)
             if rc != 0 or not tmp.is_file():
                 raise SweepError(f"{spec['key']}: fieldste evaluate ended with exit code {rc} ({last[-300:]}); see "
                                  f"{log}")
@@ -448,10 +470,10 @@ def trial_spec(sweep: Sweep, t: Trial) -> Dict[str, Any]:
             "evaluate": {"episodes": c.evaluate.episodes, "seed": c.evaluate.seed, "scenarios": sweep.scenarios}}
 
 
-def _tune_trainable(config: Dict[str, Any]) -> Dict[str, Any]:
+def _tune_trainable(config: Dict[str, Any]) -> None:
     """The Ray Tune function trainable: one trial, its progress reported to Tune."""
     from ray import tune
-    return run_trial(config["trial"], report=lambda m: tune.report({k: v for k, v in m.items() if v is not None}))
+    run_trial(config["trial"], report=lambda m: tune.report({k: v for k, v in m.items() if v is not None}))
 
 
 # ------------------------------------------------------------------------------------------------ the table

@@ -13,8 +13,7 @@ from pathlib import Path
 import pytest
 
 from mission.cli import main
-from mission.sweep import (SweepError, format_summary, load_sweep, prepare, summarise, trial_lock,
-                           write_summary)
+from mission.sweep import SweepError, format_summary, load_sweep, prepare, summarise, trial_lock, write_summary
 
 ROOT = Path(__file__).resolve().parents[1]
 SMOKE = ROOT / "fieldste" / "configs" / "train-smoke.yaml"
