@@ -156,7 +156,7 @@ def _resolve(value: str, base: Path) -> str:
 
 def _label(key: str, value: Any) -> str:
     text = f"{value:g}" if isinstance(value, float) else str(value).lower() if isinstance(value, bool) else str(value)
-    return re.sub(r"[^A-Za-z0-9_.+-]", "_", f"{key}={text}")
+    return re.sub(r"[^A-Za-z0-9_.+=-]", "_", f"{key}={text}")
 
 
 def load_sweep(source: str) -> Sweep:
