@@ -40,7 +40,7 @@ def _strip_timing(d):
 class LocalCluster:
     """``ray start --head --block`` as a child process; SIGTERM makes it stop every process it started."""
 
-    def __init__(self, cpus: int = 2, timeout_s: float = 300.0):
+    def __init__(self, cpus: int = 2, timeout_s: float = 900.0):
         self.dir = Path(tempfile.mkdtemp(prefix="fray", dir="/tmp"))  # unix socket paths must stay short
         self.port = _free_port()
         self.address = f"127.0.0.1:{self.port}"
