@@ -18,6 +18,7 @@ from pathlib import Path
 import pytest
 
 from mission.cli import main
+from tests.fieldste.test_evaluate import _strip_timing
 
 ray = pytest.importorskip("ray", reason="the cluster extra (Ray) is not installed")
 
@@ -28,13 +29,6 @@ def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
-
-
-def _strip_timing(d):
-    d = dict(d)
-    d.pop("decision_ms")
-    d["episodes_detail"] = [{k: v for k, v in e.items() if k != "decision_ms_median"} for e in d["episodes_detail"]]
-    return d
 
 
 class LocalCluster:
