@@ -40,7 +40,8 @@ class LocalCluster:
         self.address = f"127.0.0.1:{self.port}"
         self.env = dict(os.environ, RAY_AUTH_TOKEN=secrets.token_hex(32),
                         RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER="0",  # the node's address is 127.0.0.1
-                        RAY_USAGE_STATS_ENABLED="0", RAY_worker_register_timeout_seconds="600")
+                        RAY_USAGE_STATS_ENABLED="0", RAY_worker_register_timeout_seconds="600",
+                        RAY_raylet_start_wait_time_s="600")  # a loaded 2-core machine starts slowly
         self.env.pop("RAY_ADDRESS", None)
         ray_cli = Path(sys.executable).parent / "ray"
         self.log = open(self.dir / "head.log", "wb")
