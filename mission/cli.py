@@ -103,6 +103,10 @@ def _evaluate_args(p: argparse.ArgumentParser) -> None:
                    help="draw success rate and MTD with 95 %% intervals and the histograms of steps and final "
                         "error to FILE (needs the plot extra)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    p.add_argument("--max-steps", type=int, default=None, metavar="N",
+                   help="override the config's step limit (Park et al. test information policies over 150)")
+    p.add_argument("--compare", default=None, metavar="MAT",
+                   help="Park et al.'s per-episode results (their test_data.mat) to compare with, episode by episode")
 
 
 def _evaluate_run(args: argparse.Namespace) -> int:
@@ -118,11 +122,27 @@ def _evaluate_run(args: argparse.Namespace) -> int:
         require_matplotlib()                          # no matplotlib: say so before the run, not after it
     scs = load_scenarios_for(args.env, args.episodes, args.seed, args.scenarios)
     kwargs = {"n_headings": args.headings} if args.headings is not None else {}
+    if args.max_steps is not None:
+        _positive("--max-steps", args.max_steps)
+    theirs = None
+    if args.compare:
+        from fieldste.evaluate import read_park_results
+        theirs = read_park_results(args.compare)   # read first: a bad file fails before the run
     summary = evaluate(args.env, args.policy, scs, args.seed, workers=args.workers, policy_kwargs=kwargs,
-                       progress=not args.no_progress, ray=args.ray)
+                       progress=not args.no_progress, max_steps=args.max_steps, ray=args.ray)
     if args.scenarios:
         summary["scenarios_file"] = args.scenarios
     print(format_table(summary))
+    if args.env.startswith("park2022") or theirs is not None:
+        from fieldste.evaluate import format_park_table
+        print(format_park_table([summary]))
+    if theirs is not None:
+        from fieldste.evaluate import compare_episodes
+        summary["compare"] = dict(compare_episodes(summary, theirs), file=args.compare)
+        c = summary["compare"]
+        print(f"episode by episode vs {args.compare} ({c['episodes']} episodes): both solved {c['both']}, only ours "
+              f"{c['only_ours']}, only theirs {c['only_theirs']}, neither {c['neither']}; mean steps where both "
+              f"solved: ours {c['mean_steps_both_ours']}, theirs {c['mean_steps_both_theirs']}")
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(summary, indent=1) + "\n")
