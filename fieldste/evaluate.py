@@ -144,9 +144,11 @@ def with_max_steps(cfg: EnvConfig, max_steps: Optional[int]) -> EnvConfig:
 
 def evaluate(env: str, policy: str, scenarios: Sequence[Scenario], seed: int, workers: int = 1,
              policy_kwargs: Optional[Dict] = None, progress: bool = True, chunk: int = 5,
-             max_steps: Optional[int] = None) -> Dict:
+             max_steps: Optional[int] = None, ray: Optional[str] = None) -> Dict:
     """Run every scenario with ``policy`` and summarise as the JSON of the evaluation CLI. ``max_steps``
-    overrides the config's step limit (see :func:`with_max_steps`)."""
+    overrides the config's step limit (see :func:`with_max_steps`). ``ray`` (a cluster address or ``auto``) runs
+    the chunks as Ray tasks instead of ``workers`` processes (:mod:`fieldste.cluster`): the same JSON, timings
+    aside."""
     policy_kwargs = policy_kwargs or {}
     base = load_env_config(env)
     cfg = with_max_steps(base, max_steps)
@@ -159,9 +161,12 @@ def evaluate(env: str, policy: str, scenarios: Sequence[Scenario], seed: int, wo
     results: List[Dict] = []
     t0 = time.monotonic()
     succ = 0
-    if workers <= 1:
+    pool = None
+    if ray is not None:
+        from fieldste.cluster import ray_map_chunks
+        mapped = ray_map_chunks(ray, _run_chunk, [(cfg,) + c[1:] for c in chunks])
+    elif workers <= 1:
         mapped = map(_run_chunk, chunks)
-        pool = None
     else:
         pool = ProcessPoolExecutor(max_workers=workers)
         mapped = pool.map(_run_chunk, chunks)
@@ -177,6 +182,7 @@ def evaluate(env: str, policy: str, scenarios: Sequence[Scenario], seed: int, wo
         if progress:
             sys.stderr.write("\n")
     finally:
+        getattr(mapped, "close", lambda: None)()  # the Ray generator cancels the tasks still pending
         if pool is not None:
             pool.shutdown(wait=not interrupted)
     results.sort(key=lambda r: r["index"])

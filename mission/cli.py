@@ -78,6 +78,10 @@ command("scenarios", "write reproducible scenarios as JSON Lines",
 
 
 # ------------------------------------------------------------------------------------------------ evaluate
+def _ray_arg(p: argparse.ArgumentParser, help_text: str) -> None:
+    p.add_argument("--ray", nargs="?", const="auto", default=None, metavar="ADDRESS|auto", help=help_text)
+
+
 def _evaluate_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--env", default="env1", help=f"one of {list(ENV_NAMES)} or a YAML config path")
     p.add_argument("--policy", default="infotaxis", help="infotaxis, entrotaxis, or onnx:PATH")
@@ -89,6 +93,9 @@ def _evaluate_args(p: argparse.ArgumentParser) -> None:
                    help="JSON Lines scenario file instead of drawing from --seed, or a shipped benchmark name "
                         "(park2022: Park et al. 2022's 1000 test scenarios)")
     p.add_argument("--workers", type=int, default=1, help="processes (the JSON does not depend on it)")
+    _ray_arg(p, "run the episodes as Ray tasks on the cluster at ADDRESS (HOST:PORT, ray://HOST:10001; bare "
+                "--ray: auto, the cluster started on this machine) instead of --workers processes; the same JSON "
+                "(needs the cluster extra)")
     p.add_argument("--headings", type=int, default=None,
                    help="candidate headings of the information policies (>= 1; default: 8)")
     p.add_argument("--json", default=None, metavar="FILE", help="write the summary JSON here (folders created)")
@@ -106,6 +113,8 @@ def _evaluate_run(args: argparse.Namespace) -> int:
     from fieldste.config import load_env_config
     from fieldste.evaluate import PAPER_TABLE_IV, evaluate, format_table, load_scenarios_for
     _positive("--workers", args.workers)
+    if args.ray is not None and args.workers != 1:
+        raise ConfigError("--ray and --workers: choose one (Ray runs one task per CPU of the cluster)")
     if args.headings is not None:
         _positive("--headings", args.headings)
     if args.png:
@@ -120,7 +129,7 @@ def _evaluate_run(args: argparse.Namespace) -> int:
         from fieldste.evaluate import read_park_results
         theirs = read_park_results(args.compare)   # read first: a bad file fails before the run
     summary = evaluate(args.env, args.policy, scs, args.seed, workers=args.workers, policy_kwargs=kwargs,
-                       progress=not args.no_progress, max_steps=args.max_steps)
+                       progress=not args.no_progress, max_steps=args.max_steps, ray=args.ray)
     if args.scenarios:
         summary["scenarios_file"] = args.scenarios
     if summary["episodes"]:
@@ -157,6 +166,37 @@ def _evaluate_run(args: argparse.Namespace) -> int:
 command("evaluate", "evaluate a policy over many episodes (Table IV columns)",
         "fieldste evaluate --env env1 --policy infotaxis --episodes 200 --seed 0 --workers 2 --json out/e.json "
         "--png out/e.png")((_evaluate_args, _evaluate_run))
+
+
+# ------------------------------------------------------------------------------------------------ sweep
+def _sweep_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("sweep", metavar="SWEEP.yaml", help="a sweep file, or a shipped sweep's name (table3: "
+                   "fieldste/configs/sweep-table3.yaml, the paper's Table III)")
+    _ray_arg(p, "the Ray cluster to run the trials on (HOST:PORT, ray://HOST:10001; bare --ray: auto, the "
+                "cluster started on this machine); needs the cluster and train extras")
+    p.add_argument("--check", action="store_true", help="check the sweep file and list its trials; run nothing")
+
+
+def _sweep_run(args: argparse.Namespace) -> int:
+    from mission.sweep import SweepError, load_sweep, run_sweep
+    sweep = load_sweep(args.sweep)
+    if args.check:
+        print(f"{sweep.source}: {len(sweep.trials)} trials into {sweep.root}")
+        for t in sweep.trials:
+            print(f"  {t.key}")
+        return 0
+    if args.ray is None:
+        raise ConfigError("fieldste sweep runs on Ray: give --ray ADDRESS (or bare --ray for the cluster started on "
+                          "this machine with `ray start --head`)")
+    try:
+        return run_sweep(sweep, args.ray, log=lambda line: print(line, flush=True))
+    except SweepError as exc:
+        print(f"fieldste sweep: error: {exc}", file=sys.stderr)
+        return 2
+
+
+command("sweep", "a grid of training runs on a Ray cluster (Ray Tune): train, export, evaluate, one table",
+        "fieldste sweep table3 --ray auto")((_sweep_args, _sweep_run))
 
 
 # ------------------------------------------------------------------------------------------------ monitor
@@ -359,11 +399,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Optional[List[str]] = None) -> int:
+    from fieldste.cluster import ClusterError
     from mission.plot import PlotUnavailable
     args = build_parser().parse_args(argv)
     try:
         return COMMANDS[args.command][2](args)
-    except (ConfigError, ScenarioError, ValueError, FileNotFoundError, PlotUnavailable) as exc:
+    except (ConfigError, ScenarioError, ValueError, FileNotFoundError, PlotUnavailable, ClusterError) as exc:
         print(f"fieldste {args.command}: error: {exc}", file=sys.stderr)
         return 2
 
