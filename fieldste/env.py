@@ -86,6 +86,16 @@ class BatchSTEEnv:
         self.obs_size = feature_size(self.cfg.features.n_components)
         self._scenarios = list(scenarios) if scenarios else None
         self._seed(seed)
+        # gymnasium's vector-env attributes (same-step autoreset), when gymnasium is installed
+        self.num_envs = batch_size
+        self.render_mode = None
+        if spaces is not None:
+            from gymnasium.vector.utils import batch_space
+            self.single_observation_space = spaces.Box(-1.0, 1.0, (self.obs_size,), np.float32)
+            self.single_action_space = spaces.Box(-np.pi, np.pi, (1,), np.float32)
+            self.observation_space = batch_space(self.single_observation_space, batch_size)
+            self.action_space = batch_space(self.single_action_space, batch_size)
+            self.metadata = {"autoreset_mode": _same_step_mode()}
 
     def _seed(self, seed: int) -> None:
         self.seed = int(seed)
@@ -136,7 +146,11 @@ class BatchSTEEnv:
         """Fold the readings ``z`` of ``rows`` into their filters, each row on its own random stream."""
         assimilate(self.state, self.pos[rows], z, self.plume, self.cfg, [self.row_rngs[b] for b in rows], rows)
 
-    def reset(self, seed: Optional[int] = None, scenarios: Optional[Sequence[Scenario]] = None):
+    def close(self) -> None:
+        """Nothing to release (gymnasium's vector-env API)."""
+
+    def reset(self, seed: Optional[int] = None, scenarios: Optional[Sequence[Scenario]] = None,
+              options: Optional[dict] = None):
         """Start all B episodes. Returns ``(obs (B, F), info)``."""
         if seed is not None:
             self._seed(seed)
@@ -235,6 +249,14 @@ class BatchSTEEnv:
         return obs, reward.astype(np.float64), terminated, truncated, info
 
 
+def _same_step_mode():
+    try:
+        from gymnasium.vector import AutoresetMode
+        return AutoresetMode.SAME_STEP
+    except ImportError:  # pragma: no cover - gymnasium < 1.1
+        return "SameStep"
+
+
 _EnvBase = gym.Env if gym is not None else object
 
 
@@ -273,3 +295,17 @@ class STEEnv(_EnvBase):  # type: ignore[misc, valid-type]
             one["success_at_end"] = bool(info["final_success_at_end"][0])
             one["failure"] = info["final_failure"][0]
         return obs[0], float(reward[0]), bool(terminated[0]), bool(truncated[0]), one
+
+
+ENV_ID = "fieldste/STE-v0"
+"""The gymnasium id of :class:`STEEnv`: ``gymnasium.make("fieldste/STE-v0", env="env1")`` after ``import
+fieldste.env``, or ``gymnasium.make("fieldste.env:fieldste/STE-v0", env="env1")`` without it."""
+
+
+def make_ste_env(env: str = "env1", scenario: Optional[Scenario] = None, **kwargs) -> STEEnv:
+    """The registered entry point: ``env`` is a config name (env1, env2, lab, park2022...) or a YAML path."""
+    return STEEnv(env, scenario=scenario)
+
+
+if gym is not None and ENV_ID not in gym.registry:
+    gym.register(id=ENV_ID, entry_point="fieldste.env:make_ste_env")

@@ -211,3 +211,25 @@ def test_batch_of_one_matches_the_single_env():
         b = batch.step(np.array([a]))
         np.testing.assert_allclose(s[0], b[0][0])
         assert s[1] == pytest.approx(b[1][0])
+
+
+@pytest.mark.filterwarnings("ignore::UserWarning")
+def test_the_single_env_is_registered_with_gymnasium():
+    from gymnasium.utils.env_checker import check_env
+    env = gym.make("fieldste.env:fieldste/STE-v0", env="lab")
+    assert env.unwrapped.cfg.name == "lab"
+    check_env(env.unwrapped, skip_render_check=True)
+    env.close()
+
+
+def test_the_batched_env_has_gymnasiums_vector_env_attributes():
+    from gymnasium.vector import AutoresetMode
+    env = BatchSTEEnv("env1", 3, seed=0)
+    assert env.num_envs == 3 and env.metadata["autoreset_mode"] is AutoresetMode.SAME_STEP
+    assert env.single_observation_space.shape == (env.obs_size,) and env.observation_space.shape == (3, env.obs_size)
+    assert env.action_space.shape == (3, 1)
+    obs, _ = env.reset(seed=1)
+    assert env.observation_space.contains(obs.clip(-1, 1).astype(np.float32)) and obs.shape == (3, env.obs_size)
+    obs, r, te, tr, info = env.step(env.action_space.sample().reshape(3))
+    assert obs.shape == (3, env.obs_size) and r.shape == te.shape == tr.shape == (3,)
+    env.close()
