@@ -311,8 +311,8 @@ command("config", "print the mission config's defaults as commented YAML, or the
 def _train_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--env", default="env1", help=f"one of {list(ENV_NAMES)} or a YAML config path")
     p.add_argument("--variant", default="cig-sac", help="sac, ig-sac, c-sac or cig-sac (Table III)")
-    p.add_argument("--episodes", type=int, default=60000)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--episodes", type=int, default=60000, help="training episodes (the paper's 60,000)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the scenarios, the filters and the networks")
     p.add_argument("--out", required=True, help="run folder (runs/train/NAME)")
     p.add_argument("--envs", type=int, default=None, help="parallel scenarios B (default: the config's, 16)")
     p.add_argument("--config", default=None, help="training config YAML (default: Table II defaults)")
@@ -348,7 +348,8 @@ def _train_run(args: argparse.Namespace) -> int:
     return 0
 
 
-command("train", "train a CIG-SAC policy (or an ablation variant); --resume continues a run")(
+command("train", "train a CIG-SAC policy (or an ablation variant); --resume continues a run",
+        "fieldste train --env env1 --variant cig-sac --episodes 60000 --seed 0 --out runs/train/cig-sac-env1")(
     (_train_args, _train_run))
 
 
@@ -375,7 +376,9 @@ def _export_run(args: argparse.Namespace) -> int:
     return 0
 
 
-command("export", "export a trained policy to ONNX for the robot")((_export_args, _export_run))
+command("export", "export a trained policy to ONNX for the robot",
+        "fieldste export runs/train/cig-sac-env1/checkpoint.pt --out models/cig-sac-env1.onnx")(
+    (_export_args, _export_run))
 
 
 # ------------------------------------------------------------------------------------------------ main
