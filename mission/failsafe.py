@@ -46,6 +46,8 @@ FAULT_SEVERITY: Dict[str, Severity] = {
     "drive_status": Severity.STOP,
     "steering_encoder": Severity.STOP,
     "vehicle_exception": Severity.STOP,
+    "motion_mode": Severity.STOP,        # the base left differential/mecanum mode: it cannot turn in place
+    "command_expired": Severity.WARN,    # the host stopped renewing commands; the driver sent zero (issue 9)
 }
 
 @dataclass(frozen=True)
