@@ -29,13 +29,15 @@ def test_layers_import_only_downward(layer):
     assert not bad, f"{layer} must not import {sorted(forbidden)}: {bad}"
 
 
-def test_science_core_does_not_import_torch_at_module_level():
-    bad = [str(p) for p in (ROOT / "fieldste").rglob("*.py")
-           if "torch" in {n.names[0].name.split(".")[0] for n in ast.parse(p.read_text()).body
-                          if isinstance(n, ast.Import)}
-           | {n.module.split(".")[0] for n in ast.parse(p.read_text()).body
-              if isinstance(n, ast.ImportFrom) and n.module}]
-    assert not bad, f"torch imported at module level (the robot has no torch): {bad}"
+def test_science_core_imports_torch_only_in_the_learning_subpackage():
+    def imports_torch(p):
+        body = ast.parse(p.read_text()).body
+        return "torch" in ({n.names[0].name.split(".")[0] for n in body if isinstance(n, ast.Import)}
+                           | {n.module.split(".")[0] for n in body if isinstance(n, ast.ImportFrom) and n.module})
+    files = [p for layer in LAYERS for p in (ROOT / layer).rglob("*.py") if imports_torch(p)]
+    bad = [str(p) for p in files if (ROOT / "fieldste" / "learn") not in p.parents]
+    assert not bad, f"torch imported at module level outside fieldste/learn (the robot has no torch): {bad}"
+    assert files, "fieldste/learn imports torch (the test would not see a stray import otherwise)"
 
 
 def test_installed_wheel_imports_every_package(tmp_path):
