@@ -343,22 +343,16 @@ def mcmc_move(state: FilterState, rows: np.ndarray, plume: PlumeParams, cfg: Env
                 ok = alive & (ll_h + temp * ll_l > threshold[idx])
                 acc = idx[ok]
                 accept[acc] = True
-                theta = theta.copy()
                 theta[acc] = prop[acc]
-                loglik = loglik.copy()
                 loglik[acc] = ll_h[ok]
                 if last is not None:
-                    ll_last = ll_last.copy()
                     ll_last[acc] = ll_l[ok]
             n_acc = int(accept.sum())
             accepted += n_acc
             rate = n_acc / n
             state.mcmc_adapt[b] = float(np.clip(scale * np.exp(2.0 * (rate - fc.mcmc_target_rate)),
                                                 ADAPT_RANGE[0], ADAPT_RANGE[1]))
-        state.theta[b] = theta
-        state.loglik[b] = loglik
-        if last is not None:
-            partial_ll[j] = ll_last
+        # theta, loglik and ll_last are views of the state (and of partial_ll): accepted moves were written in place
         moves[j] = accepted / (sweeps * n)
     return moves
 
@@ -413,19 +407,24 @@ TEMPER_SPAN_LOG2 = 60.0
 def temper_increment(logw: np.ndarray, ll: np.ndarray, remaining: np.ndarray, target_n: float) -> np.ndarray:
     """Adaptive tempering: the largest increment ``d`` in ``(0, remaining]`` per row with
     N_eff(logw + d ll) >= ``target_n`` (bisection on log d; ``remaining`` itself where that already holds)."""
-    def ess(d):
-        lw = logw + d[:, None] * ll
+    def ess(d, lw0, ll0):
+        lw = lw0 + d[:, None] * ll0
         return np.exp(2.0 * logsumexp(lw, axis=-1) - logsumexp(2.0 * lw, axis=-1))
 
-    full = ess(remaining) >= target_n
-    lo = np.full_like(remaining, -TEMPER_SPAN_LOG2)   # log2(d / remaining)
-    hi = np.zeros_like(remaining)
+    out = remaining.copy()
+    need = np.nonzero(ess(remaining, logw, ll) < target_n)[0]   # only these rows are bisected
+    if need.size == 0:
+        return out
+    lw0, ll0, rem = logw[need], ll[need], remaining[need]
+    lo = np.full_like(rem, -TEMPER_SPAN_LOG2)   # log2(d / remaining)
+    hi = np.zeros_like(rem)
     for _ in range(TEMPER_BISECTIONS):
         mid = 0.5 * (lo + hi)
-        ok = ess(remaining * np.exp2(mid)) >= target_n
+        ok = ess(rem * np.exp2(mid), lw0, ll0) >= target_n
         lo = np.where(ok, mid, lo)
         hi = np.where(ok, hi, mid)
-    return np.where(full, remaining, remaining * np.exp2(lo))
+    out[need] = rem * np.exp2(lo)
+    return out
 
 
 def assimilate(state: FilterState, xy: np.ndarray, z: np.ndarray, plume: PlumeParams, cfg: EnvConfig,
