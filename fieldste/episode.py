@@ -35,6 +35,31 @@ def inside_area(xy: np.ndarray, area_m) -> np.ndarray:
     return (xy[..., 0] >= 0) & (xy[..., 0] <= area_m[0]) & (xy[..., 1] >= 0) & (xy[..., 1] <= area_m[1])
 
 
+GUARD_STEP_DEG = 5.0
+"""Resolution of :func:`keep_inside_batch`'s search for a heading that stays in the area."""
+
+
+def keep_inside_batch(heading_rad, position_xy, step_m: float, area_m) -> np.ndarray:
+    """The boundary guard of learned policies (docs/conventions.md, "Learned policies at run time"), vectorised
+    over rows: each heading ``(B,)`` whose step from ``position_xy (B, 2)`` would leave the area is replaced by the
+    closest heading (steps of 5 deg, the + side first) whose step stays inside; a row where nothing stays inside
+    keeps its heading. Returned wrapped to (-pi, pi]."""
+    h = np.atleast_1d(np.asarray(heading_rad, float))
+    if h.ndim != 1:
+        raise ValueError(f"keep_inside_batch: heading_rad must be a scalar or shaped (B,), got shape {h.shape}")
+    pos = np.asarray(position_xy, float).reshape(h.shape[0], 2)
+    if inside_area(next_position(pos, h, step_m), area_m).all():      # the usual case: nothing to turn
+        return wrap_angle(h)
+    offsets = [0.0]
+    for k in range(1, int(180 / GUARD_STEP_DEG) + 1):
+        offsets += [k * GUARD_STEP_DEG, -k * GUARD_STEP_DEG]
+    cand = h[:, None] + np.radians(offsets)[None, :]                       # (B, C), in the order tried
+    ok = inside_area(next_position(pos[:, None, :], cand, step_m), area_m)
+    first = np.argmax(ok, axis=1)
+    out = np.where(ok.any(axis=1), cand[np.arange(h.shape[0]), first], h)
+    return wrap_angle(out)
+
+
 def outcome(out_of_bounds: bool, converged: bool, error_m: float, success_radius_m: float):
     """(success, failure) at the end of an episode; failure is None on success. Success = converged and within
     the radius."""

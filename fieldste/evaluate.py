@@ -15,7 +15,7 @@ import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
-from typing import Dict, List, Optional, Sequence, Union
+from typing import Dict, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
@@ -295,6 +295,87 @@ def compare_episodes(summary: Dict, theirs: Dict[str, List]) -> Dict:
         "mean_steps_both_ours": float(sa[both].mean()) if both.any() else None,
         "mean_steps_both_theirs": float(sb[both].mean()) if both.any() else None,
     }
+
+
+def paper_method(policy: str) -> Optional[str]:
+    """The paper's Table IV row for one of our policies: ``infotaxis``, ``entrotaxis``, and an ONNX model whose file
+    name says ``cig-sac`` (``onnx:models/cig-sac-env1.onnx``) as CIG-SAC; None for anything else."""
+    if policy in PAPER_TABLE_IV:
+        return policy
+    if policy.startswith("onnx:") and "cig-sac" in Path(policy[len("onnx:"):]).name:
+        return "CIG-SAC"
+    return None
+
+
+def _scenario_key(summary: Dict) -> str:
+    """A digest of the scenarios a summary ran, in order (the same key = the same episodes)."""
+    import hashlib
+    text = json.dumps([e["scenario"] for e in summary["episodes_detail"]], sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def compare_summaries(summaries: Sequence[Dict]) -> Dict:
+    """Table IV from evaluation summaries (``fieldste evaluate --json``): one row per policy, SR and MTD per
+    environment, each environment's runs checked to be the same scenarios with the same seed (a ValueError names
+    the ones that differ). Returns ``{"envs", "rows": [{"policy", "paper", env: {sr, mtd_m, mean_steps,
+    decision_ms_median, episodes}}], "scenarios": {env: key}}``."""
+    if not summaries:
+        raise ValueError("compare: no evaluation given")
+    envs: List[str] = []
+    keys: Dict[str, Tuple[str, int, int, str]] = {}
+    rows: Dict[str, Dict] = {}
+    for s in summaries:
+        for k in ("env", "policy", "seed", "episodes", "success_rate", "episodes_detail"):
+            if k not in s:
+                raise ValueError(f"compare: {s.get('_file', 'a summary')} is not a `fieldste evaluate --json` file "
+                                 f"(no {k!r})")
+        env, key = s["env"], (_scenario_key(s), int(s["seed"]), int(s["episodes"]), s.get("_file", "?"))
+        if env not in keys:
+            keys[env] = key
+            envs.append(env)
+        elif keys[env][:3] != key[:3]:
+            raise ValueError(f"compare: {key[3]} and {keys[env][3]} are not the same {env} episodes (seed "
+                             f"{key[1]} vs {keys[env][1]}, {key[2]} vs {keys[env][2]} episodes, scenarios "
+                             f"{key[0]} vs {keys[env][0]})")
+        row = rows.setdefault(s["policy"], {"policy": s["policy"], "paper": paper_method(s["policy"])})
+        if env in row:
+            raise ValueError(f"compare: two {env} runs of {s['policy']} ({key[3]} and {row[env]['file']})")
+        row[env] = {"sr": 100.0 * s["success_rate"], "mtd_m": s.get("mean_travel_distance_m"),
+                    "mean_steps": s.get("mean_steps"), "episodes": s["episodes"], "file": key[3],
+                    "decision_ms_median": (s.get("decision_ms") or {}).get("median")}
+    return {"envs": envs, "rows": list(rows.values()), "scenarios": {e: keys[e][0] for e in envs},
+            "seeds": {e: keys[e][1] for e in envs}, "episodes": {e: keys[e][2] for e in envs}}
+
+
+def format_compare(table: Dict) -> str:
+    """The comparison as a Markdown table in the form of Table IV (ours, then the paper's rows for env1/env2)."""
+    envs = table["envs"]
+    head = ["Method"] + [c for e in envs for c in (f"{e} SR (%)", f"{e} MTD (m)")] + [
+        f"decision ms, median ({' / '.join(envs)})"]
+    rows = [head]
+    for r in table["rows"]:
+        cells = [r["policy"] + " (fieldste)"]
+        for e in envs:
+            c = r.get(e)
+            cells += ["-", "-"] if c is None else [f"{c['sr']:.1f}", "-" if c["mtd_m"] is None else f"{c['mtd_m']:.1f}"]
+        dm = [r[e]["decision_ms_median"] for e in envs if e in r and r[e]["decision_ms_median"] is not None]
+        cells.append(" / ".join(f"{d:.2f}" for d in dm) if dm else "-")
+        rows.append(cells)
+    cols = {"env1": 0, "env2": 2}
+    if any(e in cols for e in envs):
+        for name, ref in PAPER_TABLE_IV.items():
+            cells = [f"{name} (paper, Table IV)"]
+            for e in envs:
+                cells += ["-", "-"] if e not in cols else [f"{ref[cols[e]]:.1f}", f"{ref[cols[e] + 1]:.1f}"]
+            rows.append(cells + ["-"])
+    widths = [max(len(r[i]) for r in rows) for i in range(len(head))]
+    lines = [", ".join(f"{e}: {table['episodes'][e]} episodes, seed {table['seeds'][e]}, scenarios "
+                       f"{table['scenarios'][e]}" for e in envs)]
+    for j, r in enumerate(rows):
+        lines.append("| " + " | ".join(c.ljust(w) for c, w in zip(r, widths)) + " |")
+        if j == 0:
+            lines.append("|" + "|".join("-" * (w + 2) for w in widths) + "|")
+    return "\n".join(lines)
 
 
 def format_park_table(summaries: Sequence[Dict]) -> str:

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import itertools
 from dataclasses import dataclass
-from typing import Optional
+from typing import Optional, Tuple
 
 import numpy as np
 
@@ -188,6 +188,64 @@ def wind_feature(plume, cfg: EnvConfig) -> np.ndarray:
     v = np.asarray(plume.V_m_s, float) / max(cfg.plume.V_m_s[1] + cfg.wind_noise.speed_m_s, 1e-12)
     chi = np.asarray(plume.chi_rad, float)
     return np.stack([v * np.sin(chi), -v * np.cos(chi)], axis=-1)
+
+
+@dataclass(frozen=True)
+class Symmetry:
+    """One symmetry g of the search (a rotation or reflection of the area about its centre) acting on the state
+    vector as ``obs[:, perm] * sign + offset`` and on a heading's unit vector as ``R @ (cos h, sin h)``."""
+
+    R: np.ndarray          # (2, 2) signed permutation, in the area's normalised coordinates
+    perm: np.ndarray       # (F,) int
+    sign: np.ndarray       # (F,) float32
+    offset: np.ndarray     # (F,) float32
+
+
+def symmetries(cfg: EnvConfig) -> Tuple[Symmetry, ...]:
+    """The symmetry group of a search on ``cfg`` as maps of layout-2 state vectors (docs/conventions.md,
+    "Learning"): the plume model is isotropic given the wind, the prior box and the wind range do not prefer a
+    direction, so rotating or reflecting the whole world about the area's centre maps a search onto another one of
+    the same value. A square area has the 8 rotations and reflections (D4), a rectangle the 4 that keep the axes
+    (identity, the two mirror images, the half turn). The identity is first.
+    Per component, the mean's (x, y) transform as points, the log-stds of x and y swap when the axes do, the
+    correlations xy, xq, yq take the signs (and the swap) of R; the all-particle mean and the position transform as
+    points; the wind feature as a vector; q and the weights are unchanged."""
+    k = cfg.features.n_components
+    square = abs(cfg.area_m[0] - cfg.area_m[1]) <= 1e-9 * max(cfg.area_m)
+    mats = [((1, 0), (0, 1)), ((-1, 0), (0, 1)), ((1, 0), (0, -1)), ((-1, 0), (0, -1))]
+    if square:
+        mats += [((0, 1), (1, 0)), ((0, -1), (1, 0)), ((0, 1), (-1, 0)), ((0, -1), (-1, 0))]
+    return tuple(_symmetry(np.array(m, float), k) for m in mats)
+
+
+def _symmetry(r: np.ndarray, k: int) -> Symmetry:
+    """The state-vector map of the signed permutation ``r`` for ``k`` components (see :func:`symmetries`)."""
+    n = feature_size(k)
+    perm, sign, offset = np.arange(n), np.ones(n), np.zeros(n)
+    src = [int(np.nonzero(r[i])[0][0]) for i in range(2)]     # new axis i reads old axis src[i]
+    sg = [float(r[i, src[i]]) for i in range(2)]
+
+    def point(at: int) -> None:       # (x, y) at ``at``, in [0, 1]: u' = 0.5 + s (u_src - 0.5)
+        for i in range(2):
+            perm[at + i], sign[at + i], offset[at + i] = at + src[i], sg[i], 0.5 - 0.5 * sg[i]
+
+    for c in range(k):
+        b = 10 * c
+        point(b)                                                   # mean x, y
+        for i in range(2):
+            perm[b + 3 + i] = b + 3 + src[i]                       # log-std x, y
+            perm[b + 7 + i], sign[b + 7 + i] = b + 7 + src[i], sg[i]   # corr xq, yq
+        sign[b + 6] = sg[0] * sg[1]                                # corr xy
+    point(10 * k)                                                  # all-particle mean x, y
+    point(10 * k + 3)                                              # position
+    for i in range(2):                                             # wind: a vector
+        perm[10 * k + 5 + i], sign[10 * k + 5 + i] = 10 * k + 5 + src[i], sg[i]
+    return Symmetry(r, perm, sign.astype(np.float32), offset.astype(np.float32))
+
+
+def apply_symmetry(obs: np.ndarray, g: Symmetry) -> np.ndarray:
+    """``obs (N, F)`` mapped by ``g``."""
+    return (np.asarray(obs)[:, g.perm] * g.sign + g.offset).astype(np.float32)
 
 
 class BeliefFeatures:

@@ -20,7 +20,7 @@ from typing import Optional, Sequence
 import numpy as np
 
 from fieldste.config import EnvConfig
-from fieldste.episode import inside_area, next_position
+from fieldste.episode import GUARD_STEP_DEG, keep_inside_batch  # noqa: F401 (GUARD_STEP_DEG re-exported)
 from fieldste.features import FEATURE_LAYOUT, BeliefFeatures, feature_size
 from fieldste.filter import ParticleFilter
 
@@ -129,21 +129,12 @@ class OnnxPolicy:
         return keep_inside(h, position_xy, self.cfg)
 
 
-GUARD_STEP_DEG = 5.0
-"""Resolution of :func:`keep_inside`'s search for a heading that stays in the area."""
-
-
 def keep_inside(heading: float, position_xy: Sequence[float], cfg: EnvConfig) -> float:
     """The boundary guard of learned policies (docs/conventions.md, "Learned policies at run time"): ``heading`` if
     its step stays in the area, else the closest heading (in steps of 5 deg, alternating sides) whose step does --
-    the same rule as infotaxis, which never considers a candidate outside the area."""
-    pos = np.asarray(position_xy, float)
-    for k in range(int(180 / GUARD_STEP_DEG) + 1):
-        for sign in ((1.0,) if k == 0 else (1.0, -1.0)):
-            h = heading + sign * math.radians(k * GUARD_STEP_DEG)
-            if inside_area(next_position(pos, h, cfg.step_m), cfg.area_m):
-                return float(math.atan2(math.sin(h), math.cos(h)))
-    return float(heading)  # boxed in (the area is smaller than a step): nothing stays inside
+    the same rule as infotaxis, which never considers a candidate outside the area. One row of
+    :func:`fieldste.episode.keep_inside_batch`, which training uses."""
+    return float(keep_inside_batch([heading], [position_xy], cfg.step_m, cfg.area_m)[0])
 
 
 def make_onnx_policy(cfg: EnvConfig, model_path: str | Path = "", **kwargs) -> OnnxPolicy:

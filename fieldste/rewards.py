@@ -19,7 +19,7 @@ from fieldste.config import RewardConfig
 
 
 def distance_term(estimate_xy: np.ndarray, position_xy: np.ndarray) -> np.ndarray:
-    """Eq. 20: d = -|r_hat_s - r| (m), ``(B, 2)`` each -> ``(B,)``."""
+    """Eq. 20: d = -|r_hat_s - r| (m), ``(..., 2)`` each -> ``(...)`` (``(B, 2)`` -> ``(B,)``)."""
     return -np.linalg.norm(np.asarray(estimate_xy) - np.asarray(position_xy), axis=-1)
 
 

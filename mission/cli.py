@@ -168,6 +168,41 @@ command("evaluate", "evaluate a policy over many episodes (Table IV columns)",
         "--png out/e.png")((_evaluate_args, _evaluate_run))
 
 
+# ------------------------------------------------------------------------------------------------ compare
+def _compare_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("results", nargs="+", metavar="RESULT.json", help="`fieldste evaluate --json` files (several "
+                   "policies, env1 and/or env2; each environment's runs must be the same episodes)")
+    p.add_argument("--json", default=None, metavar="FILE", help="write the table as JSON here (folders created)")
+
+
+def _compare_run(args: argparse.Namespace) -> int:
+    from fieldste.evaluate import compare_summaries, format_compare
+    summaries = []
+    for f in args.results:
+        path = Path(f)
+        if not path.is_file():
+            raise FileNotFoundError(f"compare: {f}: no such file")
+        try:
+            s = json.loads(path.read_text(encoding="utf-8"))
+        except (ValueError, UnicodeDecodeError) as exc:
+            raise ValueError(f"compare: {f}: not a JSON file ({exc})") from None
+        if not isinstance(s, dict):
+            raise ValueError(f"compare: {f}: not a `fieldste evaluate --json` file")
+        s["_file"] = f
+        summaries.append(s)
+    table = compare_summaries(summaries)
+    print(format_compare(table))
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(table, indent=1) + "\n")
+    return 0
+
+
+command("compare", "Table IV from several `evaluate --json` results on the same scenarios",
+        "fieldste compare results/eval_env1_infotaxis_1000_seed0.json results/eval_env1_entrotaxis_1000_seed0.json "
+        "--json results/table4.json")((_compare_args, _compare_run))
+
+
 # ------------------------------------------------------------------------------------------------ sweep
 def _sweep_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("sweep", metavar="SWEEP.yaml", help="a sweep file, or a shipped sweep's name (table3: "

@@ -82,7 +82,8 @@ class SamplingConfig:
     background: str = _choice("settle", ("settle", "fixed"),
                               doc="settle: median of the readings during SETTLE; fixed: background_ppm")
     background_ppm: float = rng_field(420.0, lo=0.0, hi=40000.0, doc="used when background is fixed")
-    background_min_samples: int = rng_field(1, lo=1, hi=100000, doc="SETTLE lasts until this many are read")
+    background_min_samples: int = rng_field(5, lo=1, hi=100000, doc="SETTLE lasts until this many are read (their "
+                                            "median is the background)")
     tick_s: float = rng_field(0.1, lo=0.001, hi=10.0, doc="loop period of waits and failsafe checks")
 
 
@@ -253,6 +254,12 @@ class FailsafeConfig:
     #: consecutive sensor errors that raise STOP
     sensor_errors_stop: int = rng_field(10, lo=1, hi=10000)
     base_timeout_s: float = rng_field(1.0, lo=0.001, hi=600.0, doc="no base status this long: HOLD")
+    background_min_ppm: float = rng_field(300.0, lo=0.0, hi=40000.0, doc="a settle background below this is not "
+                                          "air (outdoor CO2 is about 420 ppm): STOP before the first move")
+    background_max_ppm: float = rng_field(5000.0, lo=0.0, hi=40000.0, doc="a settle background above this "
+                                          "(the 8 h workplace limit) is not clean air: STOP")
+    background_max_spread_ppm: float = rng_field(100.0, lo=0.0, hi=40000.0, doc="robust spread (1.4826 x MAD) of "
+                                                 "the settle readings above this: the air is not steady, STOP")
     geofence_margin_m: float = rng_field(0.0, lo=0.0, hi=10.0, doc="moves keep this far inside the area")
     outside_tolerance_m: float = rng_field(0.5, lo=0.0, hi=100.0, doc="pose further outside: STOP")
     clear_s: float = rng_field(1.0, lo=0.0, hi=600.0, doc="a condition must be clear this long to release")
@@ -268,6 +275,8 @@ class FailsafeConfig:
         if not self.sensor_errors_warn <= self.sensor_errors_hold <= self.sensor_errors_stop:
             raise ConfigError(f"{pre}sensor_errors_*: need warn <= hold <= stop, got {self.sensor_errors_warn}, "
                               f"{self.sensor_errors_hold}, {self.sensor_errors_stop}")
+        if self.background_max_ppm <= self.background_min_ppm:
+            raise ConfigError(f"{pre}background_max_ppm: must be > background_min_ppm ({self.background_min_ppm})")
         if self.pose_lost_s < self.pose_max_age_s:
             raise ConfigError(f"{pre}pose_lost_s: must be >= pose_max_age_s ({self.pose_max_age_s})")
 

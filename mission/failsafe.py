@@ -14,7 +14,8 @@ speed cannot explain by more than ``pose_jump_m``: HOLD), ``outside_area`` (pose
 ``outside_tolerance_m`` outside the area: STOP), ``sensor_errors`` (N consecutive failed reads: WARN / HOLD /
 STOP at the three thresholds), ``session_lost`` (the Zenoh session or the pose publisher's liveliness token
 gone: HOLD), ``step_limit`` (more moves than the limit: STOP), ``no_safe_heading`` (every heading leaves the
-area: STOP), ``operator_pause`` (remote pause: HOLD).
+area: STOP), ``background`` (a settle background that is not plausible air, or unsteady: STOP), ``operator_pause``
+(remote pause: HOLD).
 """
 
 from __future__ import annotations
@@ -69,6 +70,9 @@ class Thresholds:
     sensor_errors_hold: int = 3
     sensor_errors_stop: int = 10
     base_timeout_s: float = 1.0
+    background_min_ppm: float = 300.0
+    background_max_ppm: float = 5000.0
+    background_max_spread_ppm: float = 100.0
     outside_tolerance_m: float = 0.5
     clear_s: float = 1.0
     hold_timeout_s: float = 120.0
@@ -99,6 +103,8 @@ class FailsafeInputs:
     steps: int = 0
     no_safe_heading: bool = False
     operator_pause: bool = False
+    background_ppm: Optional[float] = None     # the settle background once computed (None: not yet / fixed)
+    background_spread_ppm: float = 0.0         # robust spread of the settle readings (1.4826 x MAD)
 
 
 @dataclass(frozen=True)
@@ -376,6 +382,20 @@ def _c_no_safe_heading(c: Context) -> Raw:
     return (Severity.STOP, "every heading leaves the area") if c.inputs.no_safe_heading else CLEAR
 
 
+def _c_background(c: Context) -> Raw:
+    bg, th = c.inputs.background_ppm, c.th
+    if bg is None:
+        return CLEAR
+    if not th.background_min_ppm <= bg <= th.background_max_ppm:
+        return Severity.STOP, (f"background {bg:.1f} ppm is not air (plausible {th.background_min_ppm:g}-"
+                               f"{th.background_max_ppm:g} ppm): check the sensor before searching")
+    spread = c.inputs.background_spread_ppm
+    if spread > th.background_max_spread_ppm:
+        return Severity.STOP, (f"settle readings spread {spread:.1f} ppm (limit {th.background_max_spread_ppm:g} "
+                               f"ppm): the background is not steady")
+    return CLEAR
+
+
 def _c_operator_pause(c: Context) -> Raw:
     return (Severity.HOLD, "operator pause") if c.inputs.operator_pause else CLEAR
 
@@ -423,6 +443,10 @@ TABLE: Tuple[Condition, ...] = (
     Condition("step_limit", "moves", "more than the limit: STOP (the phase table ends normally at the limit first)",
               _AFTER_CLEAR, _c_step_limit),
     Condition("no_safe_heading", "every heading leaves the area", "STOP", _AFTER_CLEAR, _c_no_safe_heading),
+    Condition("background", "the settle background (median of `background_min_samples` readings)",
+              "outside [`background_min_ppm`, `background_max_ppm`] ({background_min_ppm}-{background_max_ppm} ppm) "
+              "or spread (1.4826 x MAD) > `background_max_spread_ppm` ({background_max_spread_ppm} ppm): STOP",
+              "never within a mission (the background is read once)", _c_background),
     Condition("operator_pause", "remote `pause` (until `resume`)", "HOLD", _AFTER_CLEAR, _c_operator_pause),
     Condition("hold_timeout", "HOLD duration", "> `hold_timeout_s` ({hold_timeout_s} s): STOP",
               "when the level falls below HOLD", None),

@@ -203,6 +203,8 @@ def run_mission(cfg: MissionConfig, out_dir: Optional[str] = None, resume_log: O
         except (KeyError, TypeError, ScenarioError) as exc:
             raise LogError(f"{resume_log}: cannot resume: a record lacks a field or has the wrong type "
                            f"({type(exc).__name__}: {exc})") from None
+        except LogError as exc:                  # a record the reconstruction names itself (measurement n, field)
+            raise LogError(f"cannot resume: {exc}") from None
         policy, info = make_mission_policy(cfg, env)      # a bad model fails here, before any driver opens
         real = cfg.drivers.kind == "real"
         rig_args: Tuple[Any, ...] = (cfg, env)

@@ -23,7 +23,7 @@ import numpy as np
 from fieldste.config import EnvConfig, from_dict
 from fieldste.filter import Estimate, ParticleFilter, PlumeParams
 from fieldste.scenarios import Scenario
-from mission.log import LogContents, read_log
+from mission.log import LogContents, LogError, read_log
 from mission.plot import MissionFigure
 
 
@@ -46,15 +46,49 @@ def make_filter(env: EnvConfig, plume: Dict[str, float], seed_seq: Sequence[int]
     return ParticleFilter(env, plume_params(plume), np.random.default_rng(list(seed_seq)))
 
 
+def _finite(rec: Dict[str, Any], key: str, where: str) -> float:
+    """``rec[key]`` as a finite float, or a :class:`LogError` naming the record and the field."""
+    if key not in rec:
+        raise LogError(f"{where} has no field {key!r}")
+    v = rec[key]
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise LogError(f"{where}: field {key!r} is {v!r}, expected a finite number")
+    return float(v)
+
+
 def measurements(log: LogContents) -> List[Tuple[float, float, float]]:
     """The (x_m, y_m, z_mg_m3) the filter was given, in order (checked to be numbered 1, 2, ...)."""
     out = []
     for rec in log.of("measurement"):
         n = rec.get("n")
         if n != len(out) + 1:
-            raise ValueError(f"{log.path}: measurement records out of order: got n={n}, expected {len(out) + 1}")
-        out.append((float(rec["x_m"]), float(rec["y_m"]), float(rec["z_mg_m3"])))
+            raise LogError(f"{log.path}: measurement records out of order: got n={n!r}, expected {len(out) + 1}")
+        where = f"{log.path}: measurement {len(out) + 1}"
+        out.append(tuple(_finite(rec, k, where) for k in ("x_m", "y_m", "z_mg_m3")))  # type: ignore[misc]
     return out
+
+
+class _Fields:
+    """Turns a KeyError / TypeError / IndexError / bare ValueError met while reading a log's records into a
+    :class:`LogError` naming the log and what was being done (a valid-JSON log that misses a field or holds a
+    wrong type: a clear error, no traceback)."""
+
+    def __init__(self, path: Any, doing: str):
+        self.path, self.doing = path, doing
+
+    def __enter__(self) -> None:
+        return None
+
+    def __exit__(self, kind, exc, tb) -> bool:
+        if exc is None or isinstance(exc, (LogError, NothingToReplay)):
+            return False
+        from fieldste.config import ConfigError
+        if isinstance(exc, ConfigError):
+            raise LogError(f"{self.path}: cannot {self.doing}: the header's config is not valid: {exc}") from None
+        if isinstance(exc, (KeyError, TypeError, IndexError, ValueError, AttributeError)):
+            raise LogError(f"{self.path}: cannot {self.doing}: a record lacks a field or has the wrong type "
+                           f"({type(exc).__name__}: {str(exc)[:200]})") from None
+        return False
 
 
 def filter_from_log(log: LogContents) -> Tuple[EnvConfig, ParticleFilter, List[Tuple[float, float, float]]]:
@@ -192,13 +226,17 @@ def run_cli(args: Any) -> int:
         require_matplotlib()
     log = read_log(args.log)
     try:
-        rep = replay(args.log, tol=args.tol, log=log)
+        with _Fields(args.log, "replay"):
+            rep = replay(args.log, tol=args.tol, log=log)
+            text = rep.text()
     except NothingToReplay as exc:
         print(f"fieldste replay: {exc}", file=sys.stderr)
         return 1
-    print(rep.text())
+    print(text)
     if getattr(args, "png", None):
         rng = getattr(args, "plume_range", None)
-        p = save_mission_png(mission_figure(log, plume_range_mg_m3=None if rng is None else tuple(rng)), args.png)
+        with _Fields(args.log, "draw the mission"):
+            fig = mission_figure(log, plume_range_mg_m3=None if rng is None else tuple(rng))
+        p = save_mission_png(fig, args.png)
         print(f"figure written to {p}")
     return 0 if rep.match else 1

@@ -148,6 +148,8 @@ class MissionRunner:
         self.samples_read = 0
         self.background_samples: List[float] = []
         self.background_ppm: Optional[float] = None
+        self.background_checked: Optional[float] = None   # a settle background, for the failsafe (not a fixed one)
+        self.background_spread = 0.0
         self.pending: List[GasSample] = []
         self.measurement: Optional[Dict[str, Any]] = None
         self.position: Optional[Tuple[float, float, float]] = None
@@ -300,7 +302,8 @@ class MissionRunner:
                              pose_source_fault=self._pose_source_fault(), sensor_errors=self.sensor_errors,
                              base_status_age_s=max(0.0, now - self._last_base_ok), base_estop=estop,
                              base_faults=faults, session_alive=alive, steps=steps,
-                             no_safe_heading=self.no_safe_heading, operator_pause=pause)
+                             no_safe_heading=self.no_safe_heading, operator_pause=pause,
+                             background_ppm=self.background_checked, background_spread_ppm=self.background_spread)
         v = self.arbiter.update(now, inp)
         for ev in v.events:
             self.log.write("failsafe", now, name=ev.name, severity=ev.severity.name, previous=ev.previous.name,
@@ -540,8 +543,11 @@ class MissionRunner:
         if old.phase is Phase.SETTLE and new.phase is Phase.SENSE and self.background_ppm is None:
             vals = np.array(self.background_samples, float)
             self.background_ppm = float(np.median(vals))        # robust to a stray reading (issue 9)
+            self.background_checked = self.background_ppm
+            self.background_spread = float(1.4826 * np.median(np.abs(vals - self.background_ppm)))
             self.log.write("background", now, background_ppm=self.background_ppm, n=int(vals.size),
-                           std_ppm=float(vals.std()) if vals.size > 1 else 0.0, source="settle")
+                           std_ppm=float(vals.std()) if vals.size > 1 else 0.0,
+                           spread_ppm=self.background_spread, source="settle")
         elif old.phase is Phase.SETTLE and new.phase is Phase.SENSE and self.resume is None:
             self.log.write("background", now, background_ppm=self.background_ppm, n=0, std_ppm=0.0, source="fixed")
         if new.phase is Phase.SENSE:

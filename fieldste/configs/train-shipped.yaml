@@ -1,5 +1,5 @@
 # The training config of the shipped models (models/*.md name the exact command). Table II, then fieldste's
-# choices; differences from train.yaml are marked "shipped:" with the reason.
+# choices; differences from train.yaml are marked "shipped:" with the reason (docs/conventions.md, "Learning").
 hidden1: 256
 hidden2: 64
 lr: 0.0003
@@ -10,8 +10,7 @@ curiosity_epsilon: 0.2
 gamma: 0.99
 tau: 0.005
 eta: 2.5
-action: heading            # shipped: 1-D pi tanh heading; with the 2-D direction, SAC put the mean at the origin (the radius is free
-                           # and the squashing Jacobian rewards it) and the heading became noise
+action: wrapped                # shipped: a Gaussian on the heading itself (no seam at west, no free radius)
 target_entropy: null
 init_alpha: 0.2
 curiosity_features: 64
@@ -21,10 +20,12 @@ updates_per_step: 0.25         # shipped: the learner has the spare time (measur
 warmup_steps: 16000            # shipped: infotaxis demonstrations seed the replay buffer (off-policy SAC)
 warmup_policy: infotaxis
 bc_weight: 5.0                 # shipped: behaviour cloning of the demonstrations in the actor loss...
-bc_updates: 60000              # ...decaying linearly to pure SAC over the first 60,000 updates
+bc_updates: 200000             # ...decaying linearly to pure SAC over the first 200,000 updates
+boundary_guard: true           # shipped: train under the guard the robot runs learned policies with
+symmetry_augment: false
 n_particles: 500               # shipped: a 4x cheaper training filter; evaluation uses the env's 2000
 envs: 16
 chunk_steps: 8
 checkpoint_minutes: 5.0
 log_every_episodes: 100
-progress_seconds: 30.0
+progress_seconds: 60.0

@@ -18,9 +18,11 @@ import numpy as np
 
 from fieldste.config import EnvConfig, load_env_config
 from fieldste.env import BatchSTEEnv
+from fieldste.episode import keep_inside_batch
 from fieldste.learn.config import TrainConfig, variant_reward
 
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
+WRAPPED_LOG_STD_MAX = 0.4   # fieldste.learn.nets.WRAPPED_LOG_STD_MAX (this module runs without torch)
 
 
 def actor_forward_numpy(params: Dict[str, np.ndarray], obs: np.ndarray):
@@ -28,14 +30,21 @@ def actor_forward_numpy(params: Dict[str, np.ndarray], obs: np.ndarray):
     h = np.maximum(obs @ params["body.0.weight"].T + params["body.0.bias"], 0.0)
     h = np.maximum(h @ params["body.2.weight"].T + params["body.2.bias"], 0.0)
     mean = h @ params["mean.weight"].T + params["mean.bias"]
-    log_std = np.clip(h @ params["log_std.weight"].T + params["log_std.bias"], LOG_STD_MIN, LOG_STD_MAX)
+    hi = WRAPPED_LOG_STD_MAX if params["log_std.weight"].shape[0] == 1 and mean.shape[1] == 2 else LOG_STD_MAX
+    log_std = np.clip(h @ params["log_std.weight"].T + params["log_std.bias"], LOG_STD_MIN, hi)
     return mean, log_std
 
 
 def sample_actions(params: Dict[str, np.ndarray], obs: np.ndarray, rng: np.random.Generator,
                    deterministic: bool = False) -> np.ndarray:
-    """Actions ``(B, A)`` of the squashed Gaussian (scale 1 for a direction, pi for a heading)."""
+    """Actions ``(B, A)`` of the actor: the squashed Gaussian (scale 1 for a direction, pi for a heading), or the
+    unit vector of a wrapped Gaussian heading (a 2-D mean with a 1-D log-std)."""
     mean, log_std = actor_forward_numpy(params, obs.astype(np.float32))
+    if mean.shape[1] == 2 and log_std.shape[1] == 1:   # wrapped
+        h = np.arctan2(mean[:, 1], mean[:, 0])
+        if not deterministic:
+            h = h + np.exp(log_std[:, 0]) * rng.standard_normal(h.shape)
+        return np.stack([np.cos(h), np.sin(h)], axis=1).astype(np.float32)
     scale = 1.0 if mean.shape[1] == 2 else np.pi
     u = mean if deterministic else mean + np.exp(log_std) * rng.standard_normal(mean.shape)
     return (scale * np.tanh(u)).astype(np.float32)
@@ -48,11 +57,14 @@ def action_headings(actions: np.ndarray) -> np.ndarray:
     return actions[:, 0].astype(float)
 
 
-def heading_actions(h: np.ndarray, action_dim: int, rng: np.random.Generator) -> np.ndarray:
-    """Actions for given headings: a point of the unit disk with that heading (radius sqrt(U), so that uniform
-    headings give a uniform disk), or the heading itself wrapped to (-pi, pi]."""
-    if action_dim == 1:
+def heading_actions(h: np.ndarray, action, rng: np.random.Generator) -> np.ndarray:
+    """Actions for given headings: for ``direction`` (or 2) a point of the unit disk with that heading (radius
+    sqrt(U), so that uniform headings give a uniform disk), for ``heading`` (or 1) the heading itself wrapped to
+    (-pi, pi], for ``wrapped`` the unit vector (cos h, sin h)."""
+    if action in (1, "heading"):
         return np.angle(np.exp(1j * h)).astype(np.float32)[:, None]
+    if action == "wrapped":
+        return np.stack([np.cos(h), np.sin(h)], axis=1).astype(np.float32)
     r = np.sqrt(rng.uniform(0.0, 1.0, h.shape))
     return np.stack([r * np.cos(h), r * np.sin(h)], axis=1).astype(np.float32)
 
@@ -99,7 +111,7 @@ class Collector:
 
     def collect(self, params: Optional[Dict[str, np.ndarray]], n_steps: int) -> Dict[str, Any]:
         """``n_steps`` batch steps; returns the transitions (n_steps * B rows) and the finished episodes."""
-        b, a_dim = self.cfg.envs, self.cfg.action_dim
+        b, kind = self.cfg.envs, self.cfg.action
         obs_l, act_l, rew_l, next_l, term_l, demo_l = [], [], [], [], [], []
         episodes = {"success": [], "travel_m": [], "steps": [], "return": [], "error_m": [], "failure": []}
         mi_sum = dist_sum = 0.0
@@ -107,13 +119,15 @@ class Collector:
         for _ in range(n_steps):
             if params is None or self.env_steps < self.cfg.warmup_steps:
                 h = self._warmup_headings()
-                act = heading_actions(h, a_dim, self.rng)
+                act = heading_actions(h, kind, self.rng)
                 warm += b
                 demo_l.append(np.full(b, self.cfg.warmup_policy == "infotaxis"))
             else:
                 act = sample_actions(params, self.obs, self.rng)
                 h = action_headings(act)
                 demo_l.append(np.zeros(b, bool))
+            if self.cfg.boundary_guard:   # the guard is part of the environment: the stored action stays the actor's
+                h = keep_inside_batch(h, self.env.pos, self.env.cfg.step_m, self.env.cfg.area_m)
             obs2, reward, term, _trunc, info = self.env.step(h)
             nxt = obs2.copy()  # s_{t+1}: the terminal observation for rows that ended (auto-reset, same step)
             ended = info.get("_final_obs", np.zeros(b, bool))

@@ -48,10 +48,12 @@ class TrainConfig:
     tau: float = rng_field(0.005, lo=0.0, hi=1.0, doc="soft update coefficient (Table II)")
     eta: float = rng_field(2.5, lo=0.0, hi=1000.0, doc="intrinsic reward weight, eq. 24 (Table II)")
     # ---- fieldste's choices (docs/conventions.md, "Learning")
-    action: str = field(default="direction", metadata={"choices": ("direction", "heading"),
-                                                        "doc": "2-D tanh direction (heading = atan2) or 1-D pi tanh"})
+    action: str = field(default="direction", metadata={"choices": ("direction", "heading", "wrapped"),
+                                                        "doc": "2-D tanh direction (heading = atan2), 1-D pi tanh, "
+                                                        "or a wrapped Gaussian heading (action (cos h, sin h))"})
     target_entropy: Optional[float] = rng_field(None, lo=-100.0, hi=100.0,
-                                                doc="H~ of eq. 28; null = -(action dimension)")
+                                                doc="H~ of eq. 28; null = -(dimension of the distribution: 2 for a "
+                                                "direction, 1 for a heading or a wrapped heading)")
     init_alpha: float = rng_field(0.2, lo=1e-6, hi=100.0, doc="initial temperature")
     curiosity_features: int = rng_field(64, lo=1, hi=4096, doc="size of the curiosity feature phi(s)")
     intrinsic_norm: bool = field(default=True, metadata={"doc": "divide r_i by a running std (EMA)"})
@@ -66,6 +68,14 @@ class TrainConfig:
                                  doc="weight of a behaviour-cloning term on the warm-up (infotaxis) demonstrations in "
                                  "the actor loss, decaying linearly to 0 over bc_updates; 0 = pure SAC")
     bc_updates: int = rng_field(0, lo=0, hi=100_000_000, doc="updates over which bc_weight decays to 0")
+    boundary_guard: bool = field(default=False, metadata={"doc": "train under the boundary guard the robot runs "
+                                                              "learned policies with (a heading that would leave the "
+                                                              "area is turned to the closest one that stays): the "
+                                                              "environment then never ends an episode at the boundary"})
+    symmetry_augment: bool = field(default=False, metadata={"doc": "map each sampled transition by a random "
+                                                                "rotation / reflection of the area (the search's "
+                                                                "symmetries): 8 (square) or 4 transitions per one "
+                                                                "collected"})
     n_particles: int = rng_field(2000, lo=10, hi=1_000_000, doc="particle count of the training env's filter")
     envs: int = rng_field(16, lo=1, hi=4096, doc="parallel scenarios B of the batched env")
     chunk_steps: int = rng_field(8, lo=1, hi=100_000, doc="batch steps the collector sends per exchange")
@@ -83,11 +93,13 @@ class TrainConfig:
 
     @property
     def action_dim(self) -> int:
-        return 2 if self.action == "direction" else 1
+        """Width of the stored action (what the critics see): 1 for ``heading``, 2 otherwise."""
+        return 1 if self.action == "heading" else 2
 
     @property
     def entropy_target(self) -> float:
-        return float(-self.action_dim) if self.target_entropy is None else float(self.target_entropy)
+        dims = 2 if self.action == "direction" else 1
+        return float(-dims) if self.target_entropy is None else float(self.target_entropy)
 
 
 TRAIN_CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"

@@ -30,7 +30,7 @@ def actor_from_checkpoint(path: str | Path):
     st = checkpoint.load(path, ("train_config", "env_config", "agent", "obs_size", "variant"))
     try:
         cfg = from_dict(TrainConfig, st["train_config"])
-        actor = Actor(int(st["obs_size"]), cfg.action_dim, cfg.hidden1, cfg.hidden2)
+        actor = Actor(int(st["obs_size"]), cfg.action, cfg.hidden1, cfg.hidden2)
         actor.load_state_dict(st["agent"]["modules"]["actor"])
     except (ConfigError, RuntimeError, KeyError, TypeError) as exc:
         raise CheckpointError(f"{path}: the actor does not fit the checkpoint's sizes: "

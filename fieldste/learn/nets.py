@@ -1,11 +1,13 @@
 """Networks of CIG-SAC (Table II sizes): the squashed-Gaussian :class:`Actor`, the critic :class:`SoftQ` and the
 :class:`Curiosity` module (eq. 15-18).
 
-Action representation (docs/conventions.md, "Learning"): with ``action = "direction"`` (the default) the actor is a
-Gaussian in R^2 squashed by tanh into the square (-1, 1)^2 and the heading is atan2(a_y, a_x), so every heading is an
-interior point of the action space (no seam at +-pi); with ``action = "heading"`` it is 1-D, a = pi tanh(u), where
-west sits at both ends of the range. The curiosity module sees an action as the unit vector (cos h, sin h) of its
-heading, in both representations, so -pi and +pi are the same action for the inverse loss of eq. 15.
+Action representation (docs/conventions.md, "Learning"): with ``action = "direction"`` the actor is a Gaussian in
+R^2 squashed by tanh into the square (-1, 1)^2 and the heading is atan2(a_y, a_x), so every heading is an interior
+point of the action space (no seam at +-pi), but the radius is free; with ``action = "heading"`` it is 1-D,
+a = pi tanh(u), where west sits at both ends of the range; with ``action = "wrapped"`` the heading itself is Gaussian
+on the circle, h = atan2(m) + sigma eps with m a 2-D output, and the action is the unit vector (cos h, sin h): no seam
+and no radius. The curiosity module sees an action as the unit vector (cos h, sin h) of its heading, in every
+representation, so -pi and +pi are the same action for the inverse loss of eq. 15.
 """
 
 from __future__ import annotations
@@ -19,6 +21,11 @@ from torch.nn import functional as F
 LOG_STD_MIN = -5.0
 LOG_STD_MAX = 2.0
 LOG2 = math.log(2.0)
+WRAPPED_LOG_STD_MAX = 0.4
+"""Upper clamp of the wrapped heading's log-std: sigma <= 1.49 rad, where the Gaussian's entropy (which the
+log-prob below uses, ignoring the wrap) is still below the uniform heading's log(2 pi)."""
+ACTIONS = {"direction": 2, "heading": 1, "wrapped": 2}
+"""Action representations and the width of the action the critics and the replay buffer see."""
 
 
 def mlp(n_in: int, hidden1: int, hidden2: int, n_out: int) -> nn.Sequential:
@@ -41,27 +48,39 @@ def unit_heading(action: torch.Tensor) -> torch.Tensor:
 
 
 class Actor(nn.Module):
-    """pi(a | s): a diagonal Gaussian on u, squashed a = scale * tanh(u) (scale 1 for a direction, pi for a
-    heading). :meth:`sample` returns (action, log-prob, deterministic action scale * tanh(mean))."""
+    """pi(a | s). ``direction`` / ``heading``: a diagonal Gaussian on u, squashed a = scale * tanh(u) (scale 1 for a
+    direction, pi for a heading). ``wrapped``: h = atan2(m_y, m_x) + sigma eps, a = (cos h, sin h), with the log-prob
+    of the Gaussian on h (sigma clamped so that the wrap is negligible). :meth:`sample` returns (action, log-prob,
+    deterministic action). ``action`` may also be given as the dimension (2 = direction, 1 = heading)."""
 
-    def __init__(self, obs_size: int, action_dim: int = 2, hidden1: int = 256, hidden2: int = 64):
+    def __init__(self, obs_size: int, action="direction", hidden1: int = 256, hidden2: int = 64):
         super().__init__()
-        if action_dim not in (1, 2):
-            raise ValueError(f"action_dim must be 1 (heading) or 2 (direction), got {action_dim}")
-        self.obs_size, self.action_dim = obs_size, action_dim
+        if action in (1, 2):
+            action = {1: "heading", 2: "direction"}[action]
+        if action not in ACTIONS:
+            raise ValueError(f"action must be one of {sorted(ACTIONS)} (or 1 / 2), got {action!r}")
+        self.kind = action
+        self.obs_size, self.action_dim = obs_size, ACTIONS[action]
         self.body = nn.Sequential(nn.Linear(obs_size, hidden1), nn.ReLU(), nn.Linear(hidden1, hidden2), nn.ReLU())
-        self.mean = nn.Linear(hidden2, action_dim)
-        self.log_std = nn.Linear(hidden2, action_dim)
-        self.scale = 1.0 if action_dim == 2 else math.pi
+        self.mean = nn.Linear(hidden2, self.action_dim)
+        self.log_std = nn.Linear(hidden2, 1 if action == "wrapped" else self.action_dim)
+        self.scale = math.pi if action == "heading" else 1.0
 
     def dist_params(self, obs: torch.Tensor):
         h = self.body(obs)
-        log_std = torch.clamp(self.log_std(h), LOG_STD_MIN, LOG_STD_MAX)
+        hi = WRAPPED_LOG_STD_MAX if self.kind == "wrapped" else LOG_STD_MAX
+        log_std = torch.clamp(self.log_std(h), LOG_STD_MIN, hi)
         return self.mean(h), log_std
 
     def sample(self, obs: torch.Tensor):
         mean, log_std = self.dist_params(obs)
         std = log_std.exp()
+        if self.kind == "wrapped":
+            eps = torch.randn_like(log_std)
+            mu = torch.atan2(mean[:, 1:2], mean[:, 0:1])
+            h = mu + std * eps
+            log_prob = (-0.5 * eps.pow(2) - log_std - 0.5 * math.log(2 * math.pi)).sum(-1)
+            return torch.cat([torch.cos(h), torch.sin(h)], -1), log_prob, self._unit(mean)
         eps = torch.randn_like(mean)
         u = mean + std * eps
         # log N(u; mean, std) - log |d a / d u|, with log(1 - tanh(u)^2) = 2 (log 2 - u - softplus(-2 u))
@@ -70,9 +89,16 @@ class Actor(nn.Module):
             self.scale)
         return self.scale * torch.tanh(u), log_prob, self.scale * torch.tanh(mean)
 
+    @staticmethod
+    def _unit(m: torch.Tensor) -> torch.Tensor:
+        return m / (m.norm(dim=-1, keepdim=True) + 1e-12)
+
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        """The deterministic action (what is exported): ``scale * tanh(mean)``, ``(N, A)``."""
+        """The deterministic action (what is exported), ``(N, A)``: ``scale * tanh(mean)``, or for ``wrapped`` the
+        unit vector of the mean heading."""
         mean, _ = self.dist_params(obs)
+        if self.kind == "wrapped":
+            return self._unit(mean)
         return self.scale * torch.tanh(mean)
 
 

@@ -14,7 +14,7 @@ One call of :func:`sac_update` on a replay minibatch:
 from __future__ import annotations
 
 import copy
-from typing import Dict, Optional
+from typing import Dict, NamedTuple, Optional
 
 import numpy as np
 import torch
@@ -56,12 +56,17 @@ def soft_update(target: torch.nn.Module, source: torch.nn.Module, tau: float) ->
 class Agent:
     """The learner's state: actor, twin critics and their targets, optional curiosity, log alpha, optimisers."""
 
-    def __init__(self, obs_size: int, cfg: TrainConfig, curiosity: bool, seed: int = 0):
+    def __init__(self, obs_size: int, cfg: TrainConfig, curiosity: bool, seed: int = 0, symmetries=None):
         torch.manual_seed(seed)
+        self.symmetry: Optional[SymmetryTensors] = None
+        if cfg.symmetry_augment:
+            if not symmetries:
+                raise ValueError("symmetry_augment needs the env's symmetries (fieldste.features.symmetries)")
+            self.symmetry = SymmetryTensors.of(symmetries)
         self.cfg = cfg
         self.obs_size = obs_size
         a = cfg.action_dim
-        self.actor = Actor(obs_size, a, cfg.hidden1, cfg.hidden2)
+        self.actor = Actor(obs_size, cfg.action, cfg.hidden1, cfg.hidden2)
         self.q1, self.q2 = SoftQ(obs_size, a, cfg.hidden1, cfg.hidden2), SoftQ(obs_size, a, cfg.hidden1, cfg.hidden2)
         self.q1_target, self.q2_target = copy.deepcopy(self.q1), copy.deepcopy(self.q2)
         for p in list(self.q1_target.parameters()) + list(self.q2_target.parameters()):
@@ -117,6 +122,42 @@ class Agent:
         return {k: v.detach().numpy().copy() for k, v in self.actor.state_dict().items()}
 
 
+class SymmetryTensors(NamedTuple):
+    """The env's symmetries (:func:`fieldste.features.symmetries`) stacked for a minibatch: ``perm (G, F)``,
+    ``sign``, ``offset`` ``(G, F)``, ``R (G, 2, 2)``."""
+
+    perm: torch.Tensor
+    sign: torch.Tensor
+    offset: torch.Tensor
+    R: torch.Tensor
+
+    @classmethod
+    def of(cls, syms) -> SymmetryTensors:
+        return cls(torch.as_tensor(np.stack([g.perm for g in syms]), dtype=torch.long),
+                   torch.as_tensor(np.stack([g.sign for g in syms]), dtype=torch.float32),
+                   torch.as_tensor(np.stack([g.offset for g in syms]), dtype=torch.float32),
+                   torch.as_tensor(np.stack([g.R for g in syms]), dtype=torch.float32))
+
+
+def augment(batch: Batch, sym: SymmetryTensors, g: Optional[torch.Tensor] = None) -> Batch:
+    """Each transition mapped by one symmetry of the search, drawn uniformly per row (``g (N,)`` to fix them):
+    s and s' by the same map, the action's heading rotated or mirrored with them, reward and termination kept
+    (docs/conventions.md, "Learning": the mapped transition is one the environment could have produced)."""
+    n = batch.obs.shape[0]
+    if g is None:
+        g = torch.randint(len(sym.perm), (n,))
+
+    def state(x: torch.Tensor) -> torch.Tensor:
+        return torch.gather(x, 1, sym.perm[g]) * sym.sign[g] + sym.offset[g]
+    a = batch.action
+    if a.shape[1] == 2:
+        act = torch.einsum("nij,nj->ni", sym.R[g], a)
+    else:
+        v = torch.einsum("nij,nj->ni", sym.R[g], torch.cat([torch.cos(a), torch.sin(a)], 1))
+        act = torch.atan2(v[:, 1:2], v[:, 0:1])
+    return Batch(state(batch.obs), act, batch.reward, state(batch.next_obs), batch.terminated)
+
+
 def to_tensors(batch: Batch) -> Batch:
     return Batch(*(torch.from_numpy(np.ascontiguousarray(x)) for x in batch))
 
@@ -138,6 +179,8 @@ def sac_update(agent: Agent, batch: Batch, demo: Optional[Batch] = None,
     ``bc_weight > 0`` the actor loss adds ``bc_weight`` x :func:`bc_loss` on the demonstrations."""
     cfg = agent.cfg
     b = to_tensors(batch) if isinstance(batch.obs, np.ndarray) else batch
+    if agent.symmetry is not None:
+        b = augment(b, agent.symmetry)
     alpha = agent.log_alpha.detach().exp()
     metrics: Dict[str, float] = {}
 
@@ -181,6 +224,8 @@ def sac_update(agent: Agent, batch: Batch, demo: Optional[Batch] = None,
         actor_loss = actor_loss / q_pi.detach().abs().mean().clamp(min=1.0)
     if demo is not None and bc_weight > 0:
         d = to_tensors(demo) if isinstance(demo.obs, np.ndarray) else demo
+        if agent.symmetry is not None:
+            d = augment(d, agent.symmetry)
         l_bc = bc_loss(agent.actor, d.obs, d.action)
         actor_loss = actor_loss + bc_weight * l_bc
         metrics["train/bc_loss"] = l_bc.item()

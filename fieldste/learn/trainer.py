@@ -29,7 +29,7 @@ import torch
 
 import fieldste
 from fieldste.config import ConfigError, EnvConfig, from_dict, to_dict
-from fieldste.features import FEATURE_LAYOUT
+from fieldste.features import FEATURE_LAYOUT, symmetries
 from fieldste.learn import checkpoint
 from fieldste.learn.collector import collector_main, training_env_config
 from fieldste.learn.config import TrainConfig, check_variant, variant_curiosity, variant_reward
@@ -167,7 +167,8 @@ class Trainer:
         st = self._state
         self.collector = _Collector(self.env_cfg, cfg, self.variant, self.seed, st["collector"] if st else None)
         self.obs_size = self.collector.obs_size
-        self.agent = Agent(self.obs_size, cfg, variant_curiosity(self.variant), self.seed)
+        self.agent = Agent(self.obs_size, cfg, variant_curiosity(self.variant), self.seed,
+                           symmetries(self.env_cfg) if cfg.symmetry_augment else None)
         self.replay = ReplayBuffer(cfg.buffer_size, self.obs_size, cfg.action_dim)
         self.demo = ReplayBuffer(max(cfg.warmup_steps, 1), self.obs_size, cfg.action_dim) if cfg.bc_weight > 0 else None
         self.rng = np.random.default_rng([self.seed, 2])

@@ -94,6 +94,9 @@ def test_construction_does_no_io_and_status_before_open_is_a_state_error():
     b = LimoBase("/dev/does-not-exist-fieldste")
     with pytest.raises(DriverStateError, match="not open"):
         b.status()
+    for call in (b.arm, b.stop, b.disarm, lambda: b.command_velocity(0.1, 0.0)):
+        with pytest.raises(DriverStateError, match=r"not open; call open\(\) first"):
+            call()
     b.close()  # closing a never-opened driver is a no-op
 
 
@@ -384,6 +387,7 @@ def test_all_checksums_corrupt_fails_open_and_counts_them(emu, faults):
         make_base(emu.port, open_timeout_s=0.2).open()
     msg = str(ei.value)
     assert "0 valid frames" in msg and " 0 bad checksums" not in msg
+    assert len(ei.value.data) == 64                                   # it quotes the first 64 bytes received
 
 
 def test_checksum_error_keeps_driver_usable(base, faults):
@@ -401,7 +405,8 @@ def test_checksum_error_keeps_driver_usable(base, faults):
 
 def test_corrupted_link_goes_stale_then_resyncs_when_clean(base, faults):
     faults.corrupt_checksum = True
-    raises_within(DeviceTimeoutError, base.status, 1.0)
+    exc = raises_within(DeviceTimeoutError, base.status, 1.0)
+    assert len(exc.data) == 28                                      # it quotes the latest 28 bytes received
     faults.corrupt_checksum = False
     recovers_within(base.status, 1.0)
 
@@ -519,6 +524,8 @@ def test_disconnect_is_a_connection_lost_error_and_close_still_works(base, fault
     assert base.armed is False
     with pytest.raises(ConnectionLostError):
         base.command_velocity(0.1, 0.0)
+    with pytest.raises(ConnectionLostError):
+        base.stop()
     base.close()
     base.close()
 

@@ -30,6 +30,12 @@ def test_heading_moves_one_step_and_wraps():
 def test_inside_area_reads_width_as_x_and_height_as_y():
     assert inside_area(np.array([50.0, 5.0]), (60.0, 10.0)) and not inside_area(np.array([5.0, 50.0]), (60.0, 10.0))
     assert inside_area(np.array([60.0, 10.0]), (60.0, 10.0)) and not inside_area(np.array([-0.01, 1.0]), (60.0, 10.0))
+    # the closed rectangle [0, W] x [0, H]: every edge is inside, a hair past it is not; any sequence of pairs
+    edges = [(30.0, 0.0), (0.0, 5.0), (60.0, 5.0), (30.0, 10.0)]
+    assert inside_area(edges, (60.0, 10.0)).tolist() == [True] * 4
+    past = [(30.0, -1e-9), (-1e-9, 5.0), (60.0 + 1e-9, 5.0), (30.0, 10.0 + 1e-9)]
+    assert inside_area(past, (60.0, 10.0)).tolist() == [False] * 4
+    assert inside_area((1.0, 2.0), (60.0, 10.0))
 
 
 def test_leaving_the_area_terminates_with_minus_five():
@@ -56,6 +62,7 @@ def test_reward_terms_follow_eq_20_to_23():
     assert d[0] == pytest.approx(-5.0)
     # away from the origin: |estimate - position|, not |estimate + position|
     assert distance_term(np.array([[13.0, 24.0]]), np.array([[10.0, 20.0]]))[0] == pytest.approx(-5.0)
+    assert distance_term(np.array([13.0, 24.0]), np.array([10.0, 20.0])) == pytest.approx(-5.0)   # one pair
     k = CFG.step_m
     # a wide belief (tr = 100 m^2, 25 step^2): eq. 22 up to the constant k, I + k d / tr
     r = active_perception_reward(np.array([0.2]), np.array([100.0]), d, k, CFG.reward)
@@ -81,6 +88,8 @@ def test_success_is_what_the_estimator_can_declare_converged_and_within_the_radi
     assert outcome(False, False, 0.5, 1.0) == (False, "timeout")
     assert success_at_end(False, 0.5, 1.0) and not success_at_end(True, 0.5, 1.0)
     assert not success_at_end(False, 1.5, 1.0)
+    # within means at most the radius, for both readings
+    assert outcome(False, True, 1.0, 1.0) == (True, None) and success_at_end(False, 1.0, 1.0)
 
 
 def test_batch_env_steps_in_lockstep_and_autoresets():

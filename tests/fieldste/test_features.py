@@ -13,6 +13,7 @@ from fieldste.features import (
     feature_size,
     log_std_feature,
     match_components,
+    mixture_features,
     normalise_particles,
     sort_components,
 )
@@ -106,6 +107,20 @@ def test_components_are_sorted_so_the_state_does_not_depend_on_em_order():
     a, b = sort_components(mix), sort_components(perm)
     np.testing.assert_array_equal(a.means, b.means)
     np.testing.assert_array_equal(a.weights, [[0.5, 0.3, 0.2]])
+    tie = Mixture(np.array([[0.5, 0.5]]), np.array([[[0.7, 0.1, 0.5], [0.3, 0.9, 0.5]]]),
+                  np.broadcast_to(np.eye(3), (1, 2, 3, 3)))
+    np.testing.assert_array_equal(sort_components(tie).means[0, :, 0], [0.3, 0.7])   # equal weights: by mean x
+
+
+def test_each_component_block_is_mean_log_std_correlations_xy_xq_yq_and_weight():
+    std = np.array([0.1, 0.2, 0.3])
+    corr = np.array([[1.0, 0.5, -0.2], [0.5, 1.0, 0.3], [-0.2, 0.3, 1.0]])
+    mix = Mixture(np.array([[0.6, 0.4]]), np.array([[[0.1, 0.2, 0.3], [0.4, 0.5, 0.6]]]),
+                  np.stack([corr * np.outer(std, std), np.eye(3) * 0.04])[None])
+    f = mixture_features(mix)
+    assert f.shape == (1, 20)
+    np.testing.assert_allclose(f[0, :10], [0.1, 0.2, 0.3, *log_std_feature(std), 0.5, -0.2, 0.3, 0.6])
+    np.testing.assert_allclose(f[0, 10:], [0.4, 0.5, 0.6, *log_std_feature(np.full(3, 0.2)), 0.0, 0.0, 0.0, 0.4])
 
 
 def test_weights_act_like_repeated_particles():
@@ -181,6 +196,48 @@ def test_a_collapsed_component_is_reseeded_on_the_particles():
     u = np.concatenate([rng.normal(0.2, 0.01, (300, 3)), rng.normal(0.8, 0.01, (300, 3))])
     far = Mixture(np.array([[0.5, 0.5 - 1e-6, 1e-6]]), np.array([[[0.2] * 3, [0.8] * 3, [5.0] * 3]]),
                   np.broadcast_to(np.eye(3) * 1e-4, (1, 3, 3, 3)).copy())
-    out = em(u[None], np.full((1, 600), 1 / 600), far, 1, 1e-6, rng)
-    assert np.all(out.means[0, 2] < 1.5)            # moved from (5, 5, 5) onto the data
-    assert out.weights.sum() == pytest.approx(1.0)
+    w = np.r_[np.zeros(10), np.full(590, 1 / 590)]   # particles of weight 0 are never drawn, and break nothing
+    out = em(u[None], w[None], far, 1, 1e-6, rng)
+    assert np.any(np.all(u[10:] == out.means[0, 2], axis=1))   # moved from (5, 5, 5) onto a particle
+    np.testing.assert_array_equal(out.covs[0, 2], np.eye(3) * 1e-3)      # a fresh cov, at least 1e-3
+    assert out.weights[0, 2] == pytest.approx(1e-3 / (1 + 1e-3), rel=1e-3) and out.weights.sum() == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize("env", ["lab", "env1"])
+def test_features_of_a_rotated_or_mirrored_world_are_the_mapped_features(env):
+    """Rotating / mirroring the particles, the position and the wind about the area's centre gives exactly the
+    state vector that ``apply_symmetry`` computes from the original one (the maps training augments with)."""
+    from fieldste.features import apply_symmetry, symmetries
+    cfg = load_env_config(env)
+    w, h = cfg.area_m
+    g = np.random.default_rng(0)
+    n = 2000
+    theta = np.concatenate([g.normal([0.25 * w, 0.7 * h, 0.5], [0.07 * w, 0.04 * h, 0.1], (n // 2, 3)),
+                            g.normal([0.75 * w, 0.25 * h, 0.3], [0.03 * w, 0.1 * h, 0.05], (n // 2, 3))])[None]
+    theta[..., 2] = np.abs(theta[..., 2]) * (cfg.plume.q_mg_s[1] - cfg.plume.q_mg_s[0]) + cfg.plume.q_mg_s[0]
+    logw = g.normal(0, 1, (1, n))
+    logw -= np.log(np.exp(logw).sum())
+    pos, V, chi = np.array([[0.2 * w, 0.4 * h]]), 0.7 * cfg.plume.V_m_s[1], 0.7
+
+    def feats(th, p, ch):
+        return BeliefFeatures(cfg, 1, [np.random.default_rng(5)])(th, logw, p, PlumeParams(
+            np.array([1000.0]), np.array([1.0]), np.array([V]), np.array([ch])))
+    base = feats(theta, pos, chi)
+    syms = symmetries(cfg)
+    assert len(syms) == 8 and np.array_equal(syms[0].R, np.eye(2))
+    c = np.array([w / 2, h / 2])
+    for s in syms:
+        th2 = theta.copy()
+        th2[..., :2] = c + (theta[..., :2] - c) @ s.R.T
+        wind = np.array([np.sin(chi), -np.cos(chi)]) @ s.R.T
+        other = feats(th2, c + (pos - c) @ s.R.T, float(np.arctan2(wind[0], -wind[1])))
+        np.testing.assert_allclose(apply_symmetry(base, s), other, atol=1e-5)
+
+
+def test_a_rectangle_keeps_only_the_symmetries_that_keep_the_axes():
+    import dataclasses
+
+    from fieldste.features import symmetries
+    cfg = load_env_config("lab")
+    rect = dataclasses.replace(cfg, area_m=(8.0, 5.0))
+    assert len(symmetries(rect)) == 4 and all(s.R[0, 1] == 0 for s in symmetries(rect))

@@ -13,6 +13,7 @@ from fieldste.filter import (
     history_loglik,
     init_state,
     mcmc_move,
+    predict,
     resample_move,
     std_xy,
     systematic_indices,
@@ -46,6 +47,34 @@ def test_update_multiplies_weights_by_the_likelihood_and_normalises():
     np.testing.assert_allclose(np.exp(st.logw[0]), w / w.sum(), rtol=1e-9, atol=1e-15)
     np.testing.assert_allclose(st.loglik[0], expected, rtol=1e-12)
     assert st.n_meas[0] == 1 and st.hist[0, 0].tolist() == [28.0, 20.0, 2.5]
+
+
+def test_predict_at_candidate_positions_equals_predict_at_each_position():
+    """``xy (B, C, 2)`` (the information terms' candidates) gives, per candidate, what ``xy (B, 2)`` gives."""
+    rng = np.random.default_rng(11)
+    st = init_state(CFG, 2, rng)
+    other = Scenario((10.0, 40.0), (5.0, 5.0), 900.0, 400.0, 2.0, 3.0, -60.0, 1)
+    plume = PlumeParams.from_scenarios([SC, other])
+    cand = rng.uniform(0.0, 50.0, (2, 4, 2))
+    c = predict(st.theta, cand, plume)
+    assert c.shape == (2, 4, st.n_particles)
+    for k in range(4):
+        np.testing.assert_allclose(c[:, k], predict(st.theta, cand[:, k], plume), rtol=1e-12)
+    src = np.array([[t[0], t[1]] for t in st.theta[1, :3]])        # row 1 uses its own plume (other's wind)
+    want = [Scenario((x, y), (0, 0), q, other.tau_s, other.D_m2_s, other.V_m_s, other.chi_deg, 0)
+            .concentration(*cand[1, 2]) for (x, y), q in zip(src, st.theta[1, :3, 2])]
+    np.testing.assert_allclose(c[1, 2, :3], want, rtol=1e-9)
+
+
+def test_plume_params_set_copies_one_row_of_another_into_row_b():
+    dst = PlumeParams.from_scenarios([SC, SC, SC])
+    src = PlumeParams.from_scenarios([Scenario((1.0, 2.0), (3.0, 4.0), 900.0, 400.0, 2.0, 3.0, -60.0, 1), SC])
+    dst.set(1, src)                                                   # j defaults to src's first row
+    assert dst.tau_s.tolist() == [SC.tau_s, 400.0, SC.tau_s] and dst.D_m2_s[1] == 2.0 and dst.V_m_s[1] == 3.0
+    assert dst.chi_rad[1] == pytest.approx(np.radians(-60.0))
+    dst.set(2, src, j=1)
+    assert [float(getattr(dst, f)[2]) for f in ("tau_s", "D_m2_s", "V_m_s", "chi_rad")] == [
+        SC.tau_s, SC.D_m2_s, SC.V_m_s, SC.chi_rad]
 
 
 def test_effective_sample_size_is_one_over_sum_of_squared_weights():
@@ -178,6 +207,20 @@ def test_a_sharp_reading_is_tempered_so_n_eff_never_drops_below_the_threshold():
     assert len(np.unique(st.theta[0, :, 0])) < 0.05 * st.n_particles
 
 
+def test_when_the_tempering_stages_run_out_the_rest_enters_at_once_and_a_low_n_eff_resamples():
+    from fieldste.filter import assimilate
+    one = dataclasses.replace(CFG, filter=dataclasses.replace(CFG.filter, max_temper_stages=1))
+    rng = np.random.default_rng(0)
+    st = init_state(one, 1, rng)
+    z = float(SC.concentration(30.5, 25.0))                           # sharp: N_eff falls far below Np / 2
+    done = assimilate(st, np.array([[30.5, 25.0]]), np.array([z]), PlumeParams.from_scenarios([SC]), one, rng)
+    assert done.tolist() == [0]
+    assert np.allclose(st.logw[0], -np.log(st.n_particles))         # resampled: equal weights again
+    st = init_state(one, 1, rng)                                      # a vague reading keeps N_eff: no resampling
+    vague = assimilate(st, np.array([[5.0, 55.0]]), np.array([0.0]), PlumeParams.from_scenarios([SC]), one, rng)
+    assert vague.size == 0 and effective_sample_size(st.logw)[0] >= 0.5 * st.n_particles
+
+
 def test_tempered_filter_matches_the_exact_posterior_after_a_sequence_of_readings():
     """The whole filter step (tempering, resampling, moves) against an importance-sampling reference."""
     rng = np.random.default_rng(11)
@@ -213,6 +256,8 @@ def test_a_cloud_of_copies_does_not_converge_however_small_its_spread():
     assert not converged(cov, np.array([5]), CFG)[0]
     assert converged(cov, np.array([CFG.filter.n_particles]), CFG)[0]
     assert not converged(np.diag([0.01, 0.01, 1.0])[None], np.array([CFG.filter.n_particles]), CFG)[0]  # 0.141 m
+    least = CFG.filter.min_distinct_frac * CFG.filter.n_particles          # 200 of 2000: enough, 199 is not
+    assert least == 200 and converged(cov, np.array([200]), CFG)[0] and not converged(cov, np.array([199]), CFG)[0]
 
 
 def test_proposal_has_a_floor_and_survives_a_singular_cloud():

@@ -122,3 +122,21 @@ def test_bin_edges_reach_the_weighted_high_quantile_and_start_at_the_documented_
     np.testing.assert_allclose(e[:, 0], -CFG.info.z_sigmas * CFG.sensor.sigma_env)
     clip = dataclasses.replace(CFG.sensor, clip_at_zero=True)
     np.testing.assert_allclose(bin_edges(c, logw, clip, CFG.info)[:, 0], 0.0, atol=1e-12)
+
+
+def test_bin_edges_are_uniform_in_asinh_of_z_over_z0_up_to_z_sigmas_past_the_quantile():
+    """z0 = sigma_env / max(beta, 0.05) (docs/conventions.md, "Discretised measurement"); the top edge is the
+    weighted high quantile plus z_sigmas sigma_T there."""
+    from fieldste.information import _weighted_quantile
+    from fieldste.sensor import sigma_total
+    rng = np.random.default_rng(7)
+    c, logw = _belief(rng)
+    q = _weighted_quantile(c.max(axis=1), np.exp(logw), CFG.info.high_quantile)
+    for beta in (CFG.sensor.beta, 0.01, 0.0):                # below 0.05, z0 uses 0.05
+        sensor = dataclasses.replace(CFG.sensor, beta=beta)
+        e = bin_edges(c, logw, sensor, CFG.info)
+        u = np.arcsinh(e / (sensor.sigma_env / max(beta, 0.05)))
+        step = np.broadcast_to((u[:, -1:] - u[:, :1]) / CFG.info.n_bins, (len(u), CFG.info.n_bins))
+        np.testing.assert_allclose(np.diff(u, axis=1), step, rtol=1e-9)
+        np.testing.assert_allclose(e[:, -1], q + CFG.info.z_sigmas * sigma_total(q, sensor.sigma_env, beta),
+                                   rtol=1e-12)

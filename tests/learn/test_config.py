@@ -30,6 +30,7 @@ def test_open_choices_defaults():
     assert c.n_particles == 2000 and c.envs == 16
     assert c.intrinsic_norm is True
     assert TrainConfig(action="heading").entropy_target == -1.0
+    assert TrainConfig(action="wrapped").entropy_target == -1.0 and TrainConfig(action="wrapped").action_dim == 2
 
 
 def test_embedded_yaml_equals_the_defaults():

@@ -34,9 +34,10 @@ def test_log_prob_matches_torch_transformed_distribution(action_dim):
     assert torch.allclose(mean_a, actor(obs))
 
 
-def test_numpy_actor_in_the_collector_equals_the_torch_actor():
+@pytest.mark.parametrize("action", [2, 1, "wrapped"])
+def test_numpy_actor_in_the_collector_equals_the_torch_actor(action):
     torch.manual_seed(0)
-    actor = Actor(7, 2, 32, 16)
+    actor = Actor(7, action, 32, 16)
     params = {k: v.detach().numpy() for k, v in actor.state_dict().items()}
     obs = np.random.default_rng(0).standard_normal((50, 7)).astype(np.float32)
     mean, log_std = actor_forward_numpy(params, obs)
@@ -125,3 +126,81 @@ def test_intrinsic_reward_is_normalised_by_a_running_rms():
     raw, used = cur.intrinsic_reward(obs, act, nxt, update_stats=True)
     assert torch.allclose(used, raw / torch.sqrt(raw.pow(2).mean() + 1e-8))
     assert float(cur.r_count) == 1.0
+
+
+def test_wrapped_heading_log_prob_is_the_gaussian_on_the_heading():
+    """``wrapped``: h = atan2(m) + sigma eps, a = (cos h, sin h); log pi is N(h; atan2(m), sigma) (the wrap is
+    negligible under the sigma clamp), and the deterministic action is the unit vector of the mean heading."""
+    from fieldste.learn.nets import WRAPPED_LOG_STD_MAX
+    torch.manual_seed(0)
+    actor = Actor(6, "wrapped", 32, 16)
+    obs = torch.randn(256, 6)
+    torch.manual_seed(1)
+    a, logp, det = actor.sample(obs)
+    mean, log_std = actor.dist_params(obs)
+    assert a.shape == (256, 2) and log_std.shape == (256, 1)
+    assert torch.allclose(a.norm(dim=1), torch.ones(256), atol=1e-6)         # no free radius
+    mu = torch.atan2(mean[:, 1], mean[:, 0])
+    dh = torch.atan2(torch.sin(torch.atan2(a[:, 1], a[:, 0]) - mu), torch.cos(torch.atan2(a[:, 1], a[:, 0]) - mu))
+    ref = torch.distributions.Normal(torch.zeros(256), log_std[:, 0].exp()).log_prob(dh)
+    unwrapped = logp > -0.5 * math.pi**2 / log_std[:, 0].exp() ** 2 - log_std[:, 0] - 0.5 * math.log(2 * math.pi)
+    assert unwrapped.float().mean() > 0.9          # rows where sigma eps went past +-pi compare modulo the wrap
+    assert torch.allclose(logp[unwrapped], ref[unwrapped], atol=1e-4)
+    assert torch.allclose(det, actor(obs)) and torch.allclose(det.norm(dim=1), torch.ones(256), atol=1e-5)
+    assert float(log_std.max()) <= WRAPPED_LOG_STD_MAX
+    # at the clamp the Gaussian's entropy stays below the uniform heading's: the target cannot ask for more
+    assert 0.5 * math.log(2 * math.pi * math.e) + WRAPPED_LOG_STD_MAX < math.log(2 * math.pi)
+
+
+def test_wrapped_heading_has_no_seam_and_no_radius():
+    """West is an interior point of the wrapped heading: a mean just north of west and one just south of it are
+    nearby outputs and give nearby actions (the 1-D pi tanh heading puts them at opposite ends of its range)."""
+    actor = Actor(3, "wrapped", 8, 8)
+    with torch.no_grad():
+        for p in actor.body.parameters():
+            p.zero_()
+        actor.body[0].bias.fill_(1.0)
+        actor.body[2].bias.fill_(1.0)
+        actor.mean.weight.zero_()
+        actor.mean.bias.copy_(torch.tensor([-1.0, 1e-4]))
+        north = actor(torch.zeros(1, 3))
+        actor.mean.bias.copy_(torch.tensor([-1.0, -1e-4]))
+        south = actor(torch.zeros(1, 3))
+    assert torch.allclose(north, south, atol=1e-3)
+    assert abs(abs(float(action_headings(north.numpy())[0])) - math.pi) < 1e-3
+
+
+def test_numpy_wrapped_actor_samples_unit_vectors_and_warmup_actions_carry_the_heading():
+    """(The numpy forward itself is checked against torch for every representation above.)"""
+    torch.manual_seed(0)
+    actor = Actor(7, "wrapped", 32, 16)
+    params = {k: v.detach().numpy() for k, v in actor.state_dict().items()}
+    obs = np.random.default_rng(0).standard_normal((50, 7)).astype(np.float32)
+    rnd = sample_actions(params, obs, np.random.default_rng(0))
+    assert np.allclose(np.linalg.norm(rnd, axis=1), 1.0, atol=1e-5)
+    h = np.random.default_rng(2).uniform(-np.pi, np.pi, 20)
+    w = heading_actions(h, "wrapped", np.random.default_rng(0))
+    assert np.abs(np.angle(np.exp(1j * (action_headings(w) - h)))).max() < 1e-5
+    assert np.allclose(np.linalg.norm(w, axis=1), 1.0)
+
+
+def test_training_under_the_boundary_guard_never_ends_an_episode_at_the_boundary():
+    """``boundary_guard: true``: the collector turns headings that would leave (here an actor that always says
+    east) the way the robot's guard does; no episode ends out of bounds, and the stored action is the actor's."""
+    import dataclasses
+
+    from fieldste.learn.collector import Collector, training_env_config
+    from fieldste.learn.config import TrainConfig
+    cfg = TrainConfig(action="wrapped", warmup_steps=0, envs=4, boundary_guard=True)
+    env_cfg = dataclasses.replace(training_env_config("lab", 200), max_steps=30)
+    actor = Actor(37, "wrapped", 16, 8)
+    params = {k: v.detach().numpy().copy() for k, v in actor.state_dict().items()}
+    params["mean.weight"][:] = 0.0
+    params["mean.bias"][:] = [1.0, 0.0]                     # always east
+    params["log_std.weight"][:] = 0.0
+    params["log_std.bias"][:] = -5.0
+    out = Collector(env_cfg, cfg, "cig-sac", 0).collect(params, 40)
+    assert out["episodes"]["failure"] and "out_of_bounds" not in out["episodes"]["failure"]
+    assert np.allclose(action_headings(out["action"]), 0.0, atol=0.05)
+    unguarded = Collector(env_cfg, dataclasses.replace(cfg, boundary_guard=False), "cig-sac", 0).collect(params, 40)
+    assert "out_of_bounds" in unguarded["episodes"]["failure"]

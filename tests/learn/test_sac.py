@@ -116,3 +116,59 @@ def test_behaviour_cloning_needs_the_infotaxis_warm_up():
     from fieldste.config import ConfigError, from_dict
     with pytest.raises(ConfigError, match="bc_weight: behaviour cloning needs demonstrations"):
         from_dict(TrainConfig, {"bc_weight": 1.0, "bc_updates": 10})
+
+
+def test_augment_maps_s_and_s_next_by_the_same_symmetry_and_turns_the_action_with_them():
+    """``symmetry_augment``: each row of a minibatch is mapped by one symmetry of the search, the same for s and
+    s'; the heading turns with it (a 2-D action by R, a 1-D heading by the angle of R (cos h, sin h)); reward and
+    termination stay. Every symmetry is drawn."""
+    from fieldste.config import load_env_config
+    from fieldste.features import apply_symmetry, symmetries
+    from fieldste.learn.replay import Batch
+    from fieldste.learn.sac import SymmetryTensors, augment
+    syms = symmetries(load_env_config("lab"))
+    st = SymmetryTensors.of(syms)
+    rng = np.random.default_rng(0)
+    n = 64
+    obs, nxt = rng.uniform(0, 1, (n, 37)).astype(np.float32), rng.uniform(0, 1, (n, 37)).astype(np.float32)
+    h = rng.uniform(-np.pi, np.pi, n)
+    unit = np.stack([np.cos(h), np.sin(h)], 1).astype(np.float32)
+    rew, term = rng.normal(size=n).astype(np.float32), (rng.uniform(size=n) < 0.2).astype(np.float32)
+    g = torch.as_tensor(rng.integers(0, len(syms), n))
+    for action in (unit, h[:, None].astype(np.float32)):
+        b = Batch(*(torch.from_numpy(x) for x in (obs, action, rew, nxt, term)))
+        out = augment(b, st, g)
+        for i in range(n):
+            s = syms[int(g[i])]
+            np.testing.assert_allclose(out.obs[i].numpy(), apply_symmetry(obs[i:i + 1], s)[0], atol=1e-6)
+            np.testing.assert_allclose(out.next_obs[i].numpy(), apply_symmetry(nxt[i:i + 1], s)[0], atol=1e-6)
+            turned = s.R @ unit[i]
+            got = out.action[i].numpy()
+            got = got if got.shape[0] == 2 else np.array([np.cos(got[0]), np.sin(got[0])])
+            np.testing.assert_allclose(got, turned, atol=1e-5)
+        assert torch.equal(out.reward, b.reward) and torch.equal(out.terminated, b.terminated)
+    torch.manual_seed(0)
+    drawn = augment(Batch(*(torch.from_numpy(x) for x in (np.zeros((4000, 37), np.float32), unit[:1].repeat(4000, 0),
+                                                        np.zeros(4000, np.float32), np.zeros((4000, 37), np.float32),
+                                                        np.zeros(4000, np.float32)))), st)
+    headings = np.round(np.degrees(np.arctan2(drawn.action[:, 1].numpy(), drawn.action[:, 0].numpy())), 3)
+    assert len(np.unique(headings)) == 8          # the 8 images of one heading under D4
+
+
+def test_an_agent_with_symmetry_augment_needs_the_symmetries_and_trains():
+    from fieldste.config import load_env_config
+    from fieldste.features import symmetries
+    from fieldste.learn.config import TrainConfig
+    from fieldste.learn.replay import Batch
+    from fieldste.learn.sac import Agent, sac_update
+    cfg = TrainConfig(action="wrapped", symmetry_augment=True, hidden1=16, hidden2=8, batch_size=8)
+    with pytest.raises(ValueError, match="symmetries"):
+        Agent(37, cfg, curiosity=True)
+    agent = Agent(37, cfg, curiosity=True, symmetries=symmetries(load_env_config("lab")))
+    rng = np.random.default_rng(1)
+    h = rng.uniform(-np.pi, np.pi, 8)
+    b = Batch(rng.uniform(0, 1, (8, 37)).astype(np.float32), np.stack([np.cos(h), np.sin(h)], 1).astype(np.float32),
+              rng.normal(size=8).astype(np.float32), rng.uniform(0, 1, (8, 37)).astype(np.float32),
+              np.zeros(8, np.float32))
+    m = sac_update(agent, b)
+    assert np.isfinite(m["train/critic_loss"]) and agent.n_updates == 1

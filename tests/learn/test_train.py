@@ -214,3 +214,29 @@ print("ok")
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.strip().endswith("ok")
     assert "needs the train extra" in out.stderr
+
+
+def test_wrapped_heading_trains_exports_and_runs(tmp_path):
+    """The wrapped-Gaussian heading end to end: a smoke run, export (output ``direction`` [N, 2], unit vectors),
+    parity with the torch actor, and the model as a policy."""
+    import dataclasses
+
+    import onnxruntime as ort
+
+    from fieldste.learn.export import actor_from_checkpoint, export_onnx
+    from fieldste.onnx_policy import OnnxPolicy
+    run = tmp_path / "wrapped"
+    cfg = dataclasses.replace(load_train_config(SMOKE), action="wrapped")
+    Trainer("lab", "cig-sac", 3, 0, run, cfg, log=lambda s: None).run()
+    onnx_path = tmp_path / "w.onnx"
+    meta = export_onnx(run / "checkpoint.pt", onnx_path)
+    assert meta["fieldste.action"] == "direction"
+    actor, st = actor_from_checkpoint(run / "checkpoint.pt")
+    assert actor.kind == "wrapped"
+    obs = np.random.default_rng(0).uniform(-1.5, 1.5, (1000, st["obs_size"])).astype(np.float32)
+    with torch.no_grad():
+        a = actor(torch.from_numpy(obs)).numpy()
+    b = ort.InferenceSession(str(onnx_path), providers=["CPUExecutionProvider"]).run(None, {"obs": obs})[0]
+    d = np.angle(np.exp(1j * (np.arctan2(a[:, 1], a[:, 0]) - np.arctan2(b[:, 1], b[:, 0]))))
+    assert np.abs(d).max() < 1e-5 and np.allclose(np.linalg.norm(b, axis=1), 1.0, atol=1e-5)
+    assert OnnxPolicy(onnx_path, load_env_config("lab")).output_kind == "vector"

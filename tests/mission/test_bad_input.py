@@ -108,3 +108,53 @@ def test_a_bad_log_to_resume_is_named_with_its_problem(tmp_path, capsys, mutatio
     code = main(args)
     err = capsys.readouterr().err
     assert code == 2 and needle in err and "Traceback" not in err, err
+
+
+def _finished_log(tmp_path: Path) -> Path:
+    from mission.config import default_mission_config
+    from mission.demo import override
+    from mission.launch import run_mission
+    cfg = override(default_mission_config(), {"log": {"dir": str(tmp_path)}, "max_steps": 3})
+    run_mission(cfg, out_dir=str(tmp_path / "f"))
+    return tmp_path / "f" / "mission.jsonl"
+
+
+def test_replay_of_a_log_that_misses_a_field_or_has_a_wrong_type_is_a_clear_error(tmp_path, capsys):
+    """Every field of every record a replay reads (header, measurement, filter, result), deleted, turned into a
+    string, a list or null: `fieldste replay` exits 2 naming the log, or replays (exit 0/1) when the field is
+    not needed, and never shows a traceback (issue 11: 70 of 238 field mutations raised KeyError/TypeError)."""
+    src = _finished_log(tmp_path)
+    recs = [json.loads(ln) for ln in src.read_text().splitlines()]
+    mutations = []
+    for rtype in ("header", "measurement", "filter", "result"):
+        rec = next(r for r in recs if r["type"] == rtype)
+        for key in sorted(rec):
+            if key in ("type", "wall", "t_s"):
+                continue
+            for how in ("delete", "text", "list", "null"):
+                mutations.append((rtype, key, how))
+    assert len(mutations) > 100
+    codes = {}
+    for i, (rtype, key, how) in enumerate(mutations):
+        out = []
+        for r in recs:
+            r = json.loads(json.dumps(r))
+            if r["type"] == rtype:
+                if how == "delete":
+                    del r[key]
+                else:
+                    r[key] = {"text": "x", "list": [1, 2], "null": None}[how]
+            out.append(r)
+        target = tmp_path / f"m{i}.jsonl"
+        target.write_text("".join(json.dumps(r) + "\n" for r in out))
+        code = main(["replay", str(target)])
+        err = capsys.readouterr().err
+        assert code in (0, 1, 2) and "Traceback" not in err, (rtype, key, how, err)
+        if code == 2:
+            assert str(target) in err, (rtype, key, how, err)
+        codes[(rtype, key, how)] = code
+    # what replay needs is reported, not guessed around
+    assert codes[("measurement", "z_mg_m3", "delete")] == 2 and codes[("header", "env", "delete")] == 2
+    assert codes[("header", "filter_seed", "text")] == 2 and codes[("measurement", "x_m", "text")] == 2
+    # what it does not need (a sample's humidity, the result's wall clock) changes nothing
+    assert codes[("result", "detail", "delete")] == 0

@@ -148,3 +148,38 @@ def test_replay_png_of_a_real_mission_draws_no_truth(tmp_path, capsys):
     capsys.readouterr()
     assert main(["replay", str(real), "--png", str(tmp_path / "real.png")]) == 0
     assert "MATCH" in capsys.readouterr().out and read_png_size((tmp_path / "real.png").read_bytes()) == (1300, 650)
+
+
+def test_compare_prints_table_iv_for_policies_on_the_same_episodes_and_refuses_different_ones(tmp_path, capsys):
+    """`fieldste compare` (issue 8, Table IV): one row per policy with SR and MTD per environment, the paper's
+    rows beside, JSON kept; runs of one environment on different episodes are refused, naming both files."""
+    from mission.cli import main
+    files = {}
+    for pol, seed in (("infotaxis", 0), ("entrotaxis", 0), ("infotaxis", 1)):
+        f = tmp_path / f"{pol}{seed}.json"
+        assert main(["evaluate", "--env", "lab", "--policy", pol, "--episodes", "3", "--seed", str(seed),
+                     "--no-progress", "--json", str(f)]) == 0
+        files[(pol, seed)] = f
+    capsys.readouterr()
+    out_json = tmp_path / "t4" / "table4.json"
+    assert main(["compare", str(files[("infotaxis", 0)]), str(files[("entrotaxis", 0)]), "--json", str(out_json)]) == 0
+    out = capsys.readouterr().out
+    info = json.loads(files[("infotaxis", 0)].read_text())
+    line = next(ln for ln in out.splitlines() if ln.startswith("| infotaxis (fieldste)"))
+    assert f"{100 * info['success_rate']:.1f}" in line and "lab SR (%)" in out
+    assert "CIG-SAC (paper, Table IV)" not in out            # lab is not a Table IV environment
+    table = json.loads(out_json.read_text())
+    assert [r["policy"] for r in table["rows"]] == ["infotaxis", "entrotaxis"] and table["envs"] == ["lab"]
+    code = main(["compare", str(files[("infotaxis", 0)]), str(files[("infotaxis", 1)])])
+    err = capsys.readouterr().err
+    assert code == 2 and "not the same lab episodes" in err and str(files[("infotaxis", 1)]) in err
+    bad = tmp_path / "bad.json"
+    bad.write_text("[1, 2]")
+    assert main(["compare", str(bad)]) == 2 and "not a `fieldste evaluate --json` file" in capsys.readouterr().err
+
+
+def test_paper_method_maps_our_policies_to_table_iv_rows():
+    from fieldste.evaluate import paper_method
+    assert paper_method("infotaxis") == "infotaxis" and paper_method("entrotaxis") == "entrotaxis"
+    assert paper_method("onnx:models/cig-sac-env1.onnx") == "CIG-SAC"
+    assert paper_method("onnx:cig-sac/other.onnx") is None and paper_method("random") is None

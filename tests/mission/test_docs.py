@@ -4,13 +4,16 @@ as generated from the code; the test also fails when the generator itself is bro
 from __future__ import annotations
 
 import re
+import subprocess
+import sys
 from pathlib import Path
 
 from mission import exits, phases
 from mission.failsafe import CONDITIONS, FAULT_SEVERITY, TABLE
 from mission.phases import generated_blocks, update_doc
 
-DOC = Path(__file__).resolve().parents[2] / "docs" / "mission.md"
+ROOT = Path(__file__).resolve().parents[2]
+DOC = ROOT / "docs" / "mission.md"
 
 
 def _block(text: str, begin: str, end: str) -> str:
@@ -39,6 +42,15 @@ def test_update_doc_rewrites_a_stale_block():
     stale = text.replace("| `pose_frozen` |", "| `pose_frozen_old` |").replace("| 130 |", "| 131 |")
     assert stale != text
     assert update_doc(stale) == text
+
+
+def test_the_maintenance_command_rewrites_the_file_it_is_given_or_prints_the_transition_table(tmp_path):
+    f = tmp_path / "mission.md"
+    f.write_text(DOC.read_text().replace("| `pose_frozen` |", "| `pose_frozen_old` |"))
+    subprocess.run([sys.executable, "-m", "mission.phases", str(f)], cwd=ROOT, check=True)
+    assert f.read_text() == DOC.read_text()
+    out = subprocess.run([sys.executable, "-m", "mission.phases"], cwd=ROOT, check=True, capture_output=True, text=True)
+    assert out.stdout == phases.render_markdown()
 
 
 def test_every_failsafe_condition_is_documented():

@@ -31,6 +31,27 @@ def test_all_clear_is_none():
     assert all(v.severity == Severity.NONE and not v.reasons for _, v in ticks(arb, 0.0, 5.0, OK))
 
 
+def test_an_input_left_at_its_default_is_fresh_and_healthy():
+    tight = replace(TH, base_timeout_s=0.01, pose_max_age_s=0.01)
+    assert FailsafeArbiter(tight).update(0.0, FailsafeInputs(pose_xy_m=(4.0, 4.0))).severity == Severity.NONE
+
+
+def test_the_default_thresholds_are_the_default_missions_which_docs_mission_md_quotes():
+    from mission.config import default_mission_config
+    cfg = default_mission_config()
+    env = cfg.env_config()
+    assert Thresholds() == Thresholds.from_config(cfg.failsafe, env.area_m, env.max_steps)
+
+
+def test_the_failsafe_table_cannot_be_changed_at_run_time():
+    import dataclasses
+
+    from mission.failsafe import TABLE
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        TABLE[0].rule = "never"
+    assert len({c for c in TABLE}) == len(TABLE)              # immutable rows are hashable
+
+
 def test_severity_order():
     assert Severity.NONE < Severity.WARN < Severity.HOLD < Severity.STOP < Severity.ESTOP
 
@@ -140,6 +161,33 @@ def test_a_frozen_pose_while_the_wheels_drive_stops():
     assert "the wheels travelled 0.30 m but the pose moved 0.00 m" in arb.active()["pose_frozen"][1]
 
 
+def test_a_pose_that_stops_changing_mid_window_is_frozen_once_the_wheels_travel_pose_frozen_m_since():
+    # the pose follows the wheels (0.3 m/s) for 0.5 s, then stays at (1.15, 1.0): the window check (0.3 m
+    # windows from t = 0) would only see it at t = 2.0 s; 0.3 m of travel since the last change is reached at 1.5 s
+    arb = FailsafeArbiter(TH)
+    for k in range(25):
+        t = k * TICK
+        v = arb.update(t, replace(OK, odom_linear_mps=0.3, odom_angular_radps=0.0, pose_stamp_s=t,
+                                  pose_xy_m=(1.0 + 0.3 * min(t, 0.5), 1.0), pose_yaw_rad=0.0))
+        if v.severity != Severity.NONE:
+            break
+    assert t == pytest.approx(1.5) and v.reasons == ("pose_frozen",)
+    assert "the pose has not changed while the wheels travelled 0.30 m" in arb.active()["pose_frozen"][1]
+
+
+def test_the_pose_must_turn_at_least_pose_frozen_ratio_of_what_the_wheels_turn():
+    # the wheels turn 1 rad/s; over the 0.625 rad window the pose turning 0.25 of it is enough, 0.24 is frozen
+    th = replace(TH, pose_frozen_ratio=0.25)
+    for rate, want in ((0.25, Severity.NONE), (0.24, Severity.STOP)):
+        arb = FailsafeArbiter(th)
+        for k in range(6):
+            t = k * 0.125
+            v = arb.update(t, replace(OK, odom_linear_mps=0.0, odom_angular_radps=1.0, pose_stamp_s=t,
+                                      pose_xy_m=(4.0, 3.0), pose_yaw_rad=rate * t))
+        assert v.severity == want, rate
+    assert "the wheels turned 36 deg but the pose turned 9 deg" in arb.active()["pose_frozen"][1]
+
+
 def test_a_frozen_heading_while_the_wheels_turn_stops():
     turn = replace(OK, odom_linear_mps=0.0, odom_angular_radps=1.0, pose_xy_m=(4.0, 4.0), pose_yaw_rad=0.2)
     arb = FailsafeArbiter(TH)
@@ -172,6 +220,11 @@ def test_pose_far_outside_the_area_stops():
     assert arb.update(0.0, replace(OK, pose_xy_m=(8.3, 4.0))).severity == Severity.NONE
     v = FailsafeArbiter(TH).update(0.0, replace(OK, pose_xy_m=(8.6, 4.0)))
     assert (v.severity, v.reasons) == (Severity.STOP, ("outside_area",))
+    # every side, 0.4 m in or out is tolerated, 0.6 m out is not
+    for xy in ((4.0, 0.4), (4.0, -0.4), (0.4, 4.0), (-0.4, 4.0), (4.0, 8.4), (4.0, 7.6)):
+        assert FailsafeArbiter(TH).update(0.0, replace(OK, pose_xy_m=xy)).severity == Severity.NONE, xy
+    for xy in ((4.0, -0.6), (-0.6, 4.0), (4.0, 8.6)):
+        assert FailsafeArbiter(TH).update(0.0, replace(OK, pose_xy_m=xy)).reasons == ("outside_area",), xy
 
 
 def test_consecutive_sensor_errors_warn_then_hold_then_stop():
@@ -266,6 +319,12 @@ def test_safe_heading_in_a_corner_and_with_a_margin():
     h = safe_heading((0.1, 0.1), math.radians(225), 0.5, (8.0, 8.0), margin_m=0.05)
     x, y = 0.1 + 0.5 * math.cos(h), 0.1 + 0.5 * math.sin(h)
     assert x >= 0.05 - 1e-9 and y >= 0.05 - 1e-9
+
+
+def test_a_step_that_ends_exactly_on_the_boundary_stays_inside():
+    for pos, h in (((7.0, 4.0), 0.0), ((4.0, 7.0), math.pi / 2), ((1.0, 4.0), math.pi), ((4.0, 1.0), -math.pi / 2)):
+        assert safe_heading(pos, h, 1.0, (8.0, 8.0)) == h
+    assert safe_heading((6.5, 4.0), 0.0, 1.0, (8.0, 8.0), margin_m=0.5) == 0.0
 
 
 def test_no_safe_heading_when_the_step_does_not_fit():

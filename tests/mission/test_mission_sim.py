@@ -3,6 +3,7 @@ SETTLE and recovery waits in the log, faults injected mid-mission, replay and re
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -469,3 +470,42 @@ def test_a_second_pose_publisher_stops_the_mission(tmp_path):
     assert log.of("move")[-1]["reason"] == "failsafe" and result.steps == 3
     rec = [r for r in log.of("failsafe") if r["name"] == "pose_source"][0]
     assert rec["severity"] == "STOP" and "pose_publisher_conflict" in rec["detail"]
+
+
+# ------------------------------------------------------------------------------------------------ the background
+
+
+@pytest.mark.parametrize("ambient_ppm", [150.0, 9000.0])
+def test_an_implausible_settle_background_stops_the_mission_before_the_first_move(tmp_path, ambient_ppm):
+    """A background that is not air (a sensor reading far too low, or a room already full of gas) would make
+    every later reading meaningless: the `background` failsafe STOPs before the robot moves (issue 9)."""
+    result, _, log = run_sim(tmp_path, cfg_for(3, drivers={"sim": {"background_ppm": ambient_ppm}}))
+    assert result.reason == "failsafe" and result.steps == 0 and not log.of("move")
+    stop = [r for r in log.of("failsafe") if r["name"] == "background"]
+    assert stop and stop[0]["severity"] == "STOP" and "not air" in stop[0]["detail"]
+    bg = log.last("background")
+    assert bg["n"] >= 5 and abs(bg["background_ppm"] - ambient_ppm) < 50.0
+
+
+def test_the_settle_background_is_the_median_of_at_least_five_readings_and_survives_a_zero(tmp_path):
+    """The default SETTLE reads at least `background_min_samples` (5) readings; their median is the background,
+    so one stray reading (an SCD30's 0 ppm after a restart) cannot move it, and the mission goes on."""
+    from mission.config import SamplingConfig
+    assert SamplingConfig().background_min_samples == 5
+
+    def zero_first(rig):
+        read = rig.gas.read
+        box = {"n": 0}
+
+        def first_zero(*a, **k):
+            s = read(*a, **k)
+            box["n"] += 1
+            return dataclasses.replace(s, co2_ppm=0.0) if box["n"] == 1 else s
+        rig.gas.read = first_zero
+    result, _, log = run_sim(tmp_path, cfg_for(0, sampling={"settle_s": 0.0}, max_steps=2), setup=zero_first)
+    settle = [s["co2_ppm"] for s in log.of("sample") if s["phase"] == "SETTLE"]
+    assert len(settle) >= 5
+    bg = log.last("background")
+    assert bg["background_ppm"] == pytest.approx(float(np.median(settle)))
+    assert 380.0 < bg["background_ppm"] < 460.0 and result.reason == "step_limit"
+    assert not [r for r in log.of("failsafe") if r["name"] == "background"]

@@ -187,3 +187,34 @@ def test_a_heading_that_would_leave_the_area_is_turned_to_the_closest_one_that_s
     pol = OnnxPolicy(p, ENV)
     h = pol.act(a_filter(), (7.9, 2.0))
     assert pol.last_raw_heading == pytest.approx(0.0) and 7.9 + 0.5 * math.cos(h) <= 8.0
+
+
+def test_the_batched_guard_is_the_same_rule_row_by_row():
+    """``keep_inside_batch`` (what training uses) equals ``keep_inside`` (what the robot uses) on every row: the
+    + side first, 5 deg steps, inside headings unchanged, rows boxed in keep their heading."""
+    from fieldste.episode import keep_inside_batch
+    from fieldste.onnx_policy import keep_inside
+    rng = np.random.default_rng(0)
+    pos = np.concatenate([rng.uniform(0.0, 8.0, (300, 2)), rng.uniform([7.6, 0.0], [8.0, 8.0], (100, 2))])
+    h = rng.uniform(-4.0, 4.0, 400)
+    batch = keep_inside_batch(h, pos, ENV.step_m, ENV.area_m)
+    one = np.array([keep_inside(a, p, ENV) for a, p in zip(h, pos)])
+    assert np.allclose(np.angle(np.exp(1j * (batch - one))), 0.0, atol=1e-12)
+    new = pos + ENV.step_m * np.stack([np.cos(batch), np.sin(batch)], 1)
+    assert np.all((new >= 0.0) & (new <= 8.0))
+    moved = np.abs(np.angle(np.exp(1j * (batch - h)))) > 1e-12
+    start_out = ~np.all((pos + ENV.step_m * np.stack([np.cos(h), np.sin(h)], 1) >= 0)
+                        & (pos + ENV.step_m * np.stack([np.cos(h), np.sin(h)], 1) <= 8.0), axis=1)
+    assert np.array_equal(moved, start_out) and start_out.sum() > 30
+    # boxed in (an area smaller than a step): the heading is kept
+    assert keep_inside_batch([0.3], [(0.1, 0.1)], 1.0, (0.2, 0.2))[0] == pytest.approx(0.3)
+    # in a corner, + side blocked up to 180 deg: the first inside heading is on the - side, 55 deg from pi
+    assert np.degrees(keep_inside_batch([np.pi], [(0.6, 0.3)], 1.0, (8.0, 8.0))[0]) == pytest.approx(125.0)
+    # on a 1 nm wide strip heading at its end: only turning back by 180 deg stays inside
+    assert keep_inside_batch([0.0], [(1.5, 0.0)], 1.0, (2.0, 1e-9))[0] == pytest.approx(np.pi)
+    # 0.999 m below the north wall heading north: +-5 deg both stay inside, the + side is taken
+    assert np.degrees(keep_inside_batch([np.pi / 2], [(4.0, 7.001)], 1.0, (8.0, 8.0))[0]) == pytest.approx(95.0)
+    with pytest.raises(ValueError, match="cannot reshape"):                 # one (x, y) per heading
+        keep_inside_batch([0.3], [3.0], 1.0, (8.0, 8.0))
+    with pytest.raises(ValueError, match=r"heading_rad must be a scalar or shaped \(B,\), got shape \(2, 1\)"):
+        keep_inside_batch([[0.3], [0.4]], [(1.0, 1.0), (2.0, 2.0)], 1.0, (8.0, 8.0))

@@ -1,0 +1,244 @@
+"""tests/mutate.py, the on-demand mutation run: its operators, its sampling, and its verdicts on a throwaway
+project (the real repository is never mutated here)."""
+
+from __future__ import annotations
+
+import ast
+import json
+import os
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+if sys.version_info < (3, 9):
+    pytest.skip("the mutation tool needs ast.unparse (Python >= 3.9)", allow_module_level=True)
+
+from tests import mutate  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+
+SOURCE = textwrap.dedent('''\
+    """A module with one site of each operator."""
+    LIMIT: int = 3
+
+
+    def f(x, items, flag=True):
+        """Docstring: never mutated."""
+        y = x + 2
+        y *= 2
+        if x < LIMIT and flag:
+            return y
+        while not items:
+            items.append(y)
+        print(f"x is {x + 1}")
+        return x in items or x is None
+    ''')
+
+
+def _by_operator(mutants):
+    out = {}
+    for m in mutants:
+        out.setdefault(m.operator, []).append(m)
+    return out
+
+
+def test_each_operator_changes_only_its_own_line_into_valid_different_code():
+    mutants = mutate.enumerate_mutants(SOURCE, "pkg/mod.py")
+    assert set(_by_operator(mutants)) == set(mutate.OPERATORS)
+    lines = SOURCE.splitlines()
+    for m in mutants:
+        out = mutate.apply(SOURCE, m)
+        ast.parse(out)
+        assert out != SOURCE and ast.dump(ast.parse(out)) != ast.dump(ast.parse(SOURCE)), m.id
+        new = out.splitlines()
+        changed = [i + 1 for i, (a, b) in enumerate(zip(lines, new)) if a != b]
+        assert changed == [m.line] and len(new) == len(lines), m.id
+        assert m.original in lines[m.line - 1] and m.mutated in new[m.line - 1], m.id
+
+
+def test_the_operators_make_the_documented_changes():
+    ids = {m.id for m in mutate.enumerate_mutants(SOURCE, "pkg/mod.py")}
+    for expected in ("pkg/mod.py:9:8 cmp_flip: x < LIMIT -> x <= LIMIT",
+                     "pkg/mod.py:14:12 cmp_flip: x in items -> x not in items",
+                     "pkg/mod.py:14:26 cmp_flip: x is None -> x is not None",
+                     "pkg/mod.py:7:9 arith_swap: x + 2 -> x - 2",
+                     "pkg/mod.py:8:5 arith_swap: y *= 2 -> y /= 2",
+                     "pkg/mod.py:2:14 num_inc: 3 -> 4", "pkg/mod.py:2:14 num_dec: 3 -> 2",
+                     "pkg/mod.py:2:14 num_neg: 3 -> -3",
+                     "pkg/mod.py:5:22 bool_flip: True -> False",
+                     "pkg/mod.py:9:8 not_cond: x < LIMIT and flag -> not (x < LIMIT and flag)",
+                     "pkg/mod.py:11:11 not_cond: not items -> items",
+                     "pkg/mod.py:9:8 andor_swap: x < LIMIT and flag -> x < LIMIT or flag",
+                     "pkg/mod.py:7:5 drop_stmt: y = x + 2 -> pass",
+                     "pkg/mod.py:12:9 drop_stmt: items.append(y) -> pass",
+                     "pkg/mod.py:10:9 return_none: return y -> return None"):
+        assert expected in ids
+    # never: the docstrings (lines 1, 6), the annotation, the f-string (line 13 keeps only its statement drop)
+    assert not [i for i in ids if i.startswith(("pkg/mod.py:1:", "pkg/mod.py:6:"))]
+    assert sorted(i for i in ids if i.startswith("pkg/mod.py:2:")) == [
+        "pkg/mod.py:2:1 drop_stmt: LIMIT: int = 3 -> pass", "pkg/mod.py:2:14 num_dec: 3 -> 2",
+        "pkg/mod.py:2:14 num_inc: 3 -> 4", "pkg/mod.py:2:14 num_neg: 3 -> -3"]
+    assert [i for i in ids if i.startswith("pkg/mod.py:13:")] == ['pkg/mod.py:13:5 drop_stmt: print(f"x is {x + 1}") '
+                                                                  '-> pass']
+
+
+def test_a_mutation_is_parenthesised_where_its_context_needs_it():
+    src = "def g(x):\n    return 2 ** x\n"
+    (neg,) = [m for m in mutate.enumerate_mutants(src, "m.py") if m.operator == "num_neg"]
+    out = mutate.apply(src, neg)
+    assert "(-2) ** x" in out
+    ns = {}
+    exec(out, ns)
+    assert ns["g"](2) == 4                       # (-2) ** 2, not -(2 ** 2)
+
+
+def test_sampling_is_deterministic_for_a_seed_and_takes_all_when_fewer():
+    mutants = mutate.enumerate_mutants((ROOT / "fieldste" / "filter.py").read_text(), "fieldste/filter.py")
+    assert len(mutants) > 100
+    a = mutate.sample(mutants, 20, seed=0)
+    assert a == mutate.sample(mutants, 20, seed=0) and len(set(a)) == 20
+    assert a != mutate.sample(mutants, 20, seed=1)
+    assert a == sorted(a, key=mutants.index)
+    assert mutate.sample(mutants[:7], 20, seed=0) == mutants[:7]
+    with pytest.raises(ValueError, match="at least 1"):
+        mutate.sample(mutants, 0, seed=0)
+
+
+def test_every_mapped_module_and_test_file_exists():
+    for module, tests in mutate.TESTS.items():
+        assert (ROOT / module).is_file(), module
+        files = [t.split("::")[0] for t in tests]
+        assert files and all((ROOT / f).is_file() and Path(f).name.startswith("test_") for f in files), module
+    assert not Path(mutate.__file__).name.startswith("test_")          # pytest never collects the tool itself
+
+
+def test_equivalent_file_lines_name_a_mutant_and_a_reason(tmp_path):
+    f = tmp_path / "eq.txt"
+    f.write_text("# comment\n\npkg/m.py:3:5 cmp_flip: a < b -> a <= b  ## a == b never happens here\n")
+    assert mutate.read_equivalent(f) == {"pkg/m.py:3:5 cmp_flip: a < b -> a <= b": "a == b never happens here"}
+    f.write_text("pkg/m.py:3:5 cmp_flip: a < b -> a <= b\n")
+    with pytest.raises(ValueError, match=r"eq.txt:1: expected '<mutant id>  ## <reason>'"):
+        mutate.read_equivalent(f)
+    for line in mutate.read_equivalent(mutate.EQUIVALENT):
+        assert line.split(":")[0] in mutate.TESTS, line
+
+
+TINY = textwrap.dedent('''\
+    def absolute(x):
+        return x if x >= 0 else -x
+    ''')
+TINY_TEST = textwrap.dedent('''\
+    from tinypkg.calc import absolute
+
+
+    def test_absolute():
+        assert absolute(3) == 3 and absolute(-2) == 2 and absolute(0) == 0
+    ''')
+
+
+def _tiny_project(tmp_path, test=TINY_TEST):
+    root = tmp_path / "proj"
+    (root / "tinypkg").mkdir(parents=True)
+    (root / "tinypkg" / "__init__.py").write_text("")
+    (root / "tinypkg" / "calc.py").write_text(TINY)
+    (root / "tests").mkdir()
+    (root / "tests" / "test_calc.py").write_text(test)
+    return root
+
+
+def _tiny_mutants():
+    by_id = {m.id: m for m in mutate.enumerate_mutants(TINY, "tinypkg/calc.py")}
+    killed = by_id["tinypkg/calc.py:2:5 return_none: return x if x >= 0 else -x -> return None"]
+    equivalent = by_id["tinypkg/calc.py:2:17 cmp_flip: x >= 0 -> x > 0"]      # -0 == 0: no integer tells them apart
+    return killed, equivalent
+
+
+def test_a_wrong_mutant_is_killed_and_an_equivalent_one_survives(tmp_path):
+    root = _tiny_project(tmp_path)
+    killed, equivalent = _tiny_mutants()
+    copy = mutate.copy_repo(root, tmp_path / "work")
+    res = mutate.mutate_module(root, copy, "tinypkg/calc.py", ["tests/test_calc.py"], [killed, equivalent], {},
+                               log=lambda *_: None)
+    assert [o["status"] for o in res["outcomes"]] == ["killed", "survived"]
+    assert res["outcomes"][0]["killed_by"] == "tests/test_calc.py::test_absolute"
+    assert res["survivors"] == [{"id": equivalent.id, "at": "tinypkg/calc.py:2",
+                                 "diff": "return x if x >= 0 else -x  ->  return x if x > 0 else -x"}]
+    assert res["kill_rate"] == 0.5
+    assert (copy / "tinypkg" / "calc.py").read_text() == TINY == (root / "tinypkg" / "calc.py").read_text()
+
+
+def test_subprocess_isolation_runs_the_mutated_copy_in_a_fresh_interpreter(tmp_path):
+    root = _tiny_project(tmp_path)
+    killed, _ = _tiny_mutants()
+    copy = mutate.copy_repo(root, tmp_path / "work")
+    (copy / "tinypkg" / "calc.py").write_text(mutate.apply(TINY, killed))
+    run = mutate.run_tests(copy, root, "tinypkg.calc", ["tests/test_calc.py"], isolation="subprocess")
+    assert run.status == "failed" and run.failed == ["tests/test_calc.py::test_absolute"]
+    assert run.module_file == str(copy / "tinypkg" / "calc.py")
+
+
+def test_a_run_that_grows_past_the_memory_limit_is_stopped(tmp_path):
+    root = _tiny_project(tmp_path, textwrap.dedent('''\
+        import time
+
+
+        def test_allocates_without_end():
+            chunks = []
+            for _ in range(300):                     # 3 GB in 10 MB steps, unless stopped first
+                chunks.append(bytearray(10_000_000))
+                time.sleep(0.005)
+        '''))
+    copy = mutate.copy_repo(root, tmp_path / "work")
+    limit = (mutate._rss_bytes(os.getpid()) + 300e6) / 2**30
+    run = mutate.run_tests(copy, root, "tinypkg.calc", ["tests/test_calc.py"], mutate.Limits(max_rss_gib=limit))
+    assert run.status == "memory" and limit * 2**30 < run.peak_rss < limit * 2**30 + 500e6
+
+
+def test_cpu_time_not_wall_time_times_a_run_out(tmp_path):
+    """A loop is stopped at its CPU limit; a run that waits (or starves on a busy machine) is not."""
+    loop = _tiny_project(tmp_path / "a", "def test_loops():\n    while True:\n        pass\n")
+    run = mutate.run_tests(mutate.copy_repo(loop, tmp_path / "w1"), loop, "tinypkg.calc", ["tests/test_calc.py"],
+                           mutate.Limits(cpu_s=2.0, wall_s=60.0))
+    assert run.status == "timeout" and run.cpu_s >= 2.0
+    wait = _tiny_project(tmp_path / "b", "import time\n\nfrom tinypkg.calc import absolute\n\n\n"
+                                         "def test_waits():\n    time.sleep(3.0)\n    assert absolute(-1) == 1\n")
+    run = mutate.run_tests(mutate.copy_repo(wait, tmp_path / "w2"), wait, "tinypkg.calc", ["tests/test_calc.py"],
+                           mutate.Limits(cpu_s=2.0, wall_s=60.0))
+    assert run.status == "passed" and run.seconds >= 3.0
+    run = mutate.run_tests(mutate.copy_repo(wait, tmp_path / "w3"), wait, "tinypkg.calc", ["tests/test_calc.py"],
+                           mutate.Limits(wall_s=1.0))
+    assert run.status == "timeout"
+
+
+def test_a_listed_equivalent_mutant_is_left_out_of_the_kill_rate(tmp_path):
+    root = _tiny_project(tmp_path)
+    killed, equivalent = _tiny_mutants()
+    eq = tmp_path / "eq.txt"
+    eq.write_text(f"{equivalent.id}  ## -0 == 0\n")
+    res = mutate.run(root, ["tinypkg/calc.py"], 50, 0, {"tinypkg/calc.py": ["tests/test_calc.py"]}, eq,
+                     log=lambda *_: None)["modules"]["tinypkg/calc.py"]
+    assert res["equivalent"] == 1 and res["equivalent_ids"] == [equivalent.id]
+    assert res["mutants"] == res["sites"] == len(mutate.enumerate_mutants(TINY, "tinypkg/calc.py"))
+    assert res["killed"] + res["timeout"] + res["survived"] + res["equivalent"] + res["unconfirmed"] == res["mutants"]
+    assert res["kill_rate"] == round((res["killed"] + res["timeout"]) / (res["mutants"] - 1), 4)
+
+
+def test_it_refuses_to_mutate_when_the_unmutated_tests_fail_or_do_not_import_the_module(tmp_path):
+    killed, _ = _tiny_mutants()
+    root = _tiny_project(tmp_path, TINY_TEST.replace("absolute(0) == 0", "absolute(0) == 1"))
+    with pytest.raises(mutate.Refused, match="the unmutated tests fail"):
+        mutate.mutate_module(root, mutate.copy_repo(root, tmp_path / "w1"), "tinypkg/calc.py",
+                             ["tests/test_calc.py"], [killed], {}, log=lambda *_: None)
+    out = tmp_path / "r.json"            # a whole run reports the refused module (and would go on to the next)
+    res = mutate.run(root, ["tinypkg/calc.py"], 5, 0, {"tinypkg/calc.py": ["tests/test_calc.py"]},
+                     tmp_path / "none.txt", log=lambda *_: None, json_path=out)
+    assert res["modules"] == {} and "the unmutated tests fail" in res["refused"]["tinypkg/calc.py"]
+    assert json.loads(out.read_text()) == res
+    root2 = _tiny_project(tmp_path / "b", "def test_nothing_imported():\n    assert 1 + 1 == 2\n")
+    with pytest.raises(RuntimeError, match="never imported tinypkg/calc.py"):
+        mutate.mutate_module(root2, mutate.copy_repo(root2, tmp_path / "w2"), "tinypkg/calc.py",
+                             ["tests/test_calc.py"], [killed], {}, log=lambda *_: None)
+    with pytest.raises(ValueError, match="no test files mapped"):
+        mutate.run(root, ["tinypkg/other.py"], 5, 0, {}, tmp_path / "none.txt")
