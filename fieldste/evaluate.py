@@ -184,7 +184,9 @@ def evaluate(env: str, policy: str, scenarios: Sequence[Scenario], seed: int, wo
     finally:
         getattr(mapped, "close", lambda: None)()  # the Ray generator cancels the tasks still pending
         if pool is not None:
-            pool.shutdown(wait=not interrupted)
+            # interrupted: the chunks not started are dropped (a SIGINT to this process alone, kill -INT or a
+            # supervisor, would otherwise wait for all of them); the running ones finish, then the workers exit
+            pool.shutdown(wait=not interrupted, cancel_futures=interrupted)
     results.sort(key=lambda r: r["index"])
     out = summarise(env, policy, seed, results)
     out["max_steps"] = cfg.max_steps

@@ -165,6 +165,12 @@ class LimoEmulator:
                     if t >= since_s and (msg_id is None or f.msg_id == msg_id)]
 
     @property
+    def odometry_mm(self) -> Tuple[int, int]:
+        """The wheel odometry (left, right) in whole millimetres, as the next 0x311 frame carries it."""
+        with self._lock:
+            return int(round(self._left_mm)), int(round(self._right_mm))
+
+    @property
     def checksum_errors(self) -> int:
         with self._lock:
             return self._parser.checksum_errors

@@ -56,3 +56,17 @@ def no_leaked_threads():
             break
         time.sleep(0.02)
     assert not leaked, f"test leaked threads: {[t.name for t in leaked]}"
+
+
+@pytest.fixture(autouse=True)
+def no_leaked_signal_handlers():
+    """Fail a test that leaves SIGINT or SIGTERM handled differently: a subprocess a later test starts inherits an
+    ignored SIGINT, and Ctrl-C would no longer stop it."""
+    import signal
+    before = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    yield
+    after = {s: signal.getsignal(s) for s in before}
+    changed = {signal.Signals(s).name: (before[s], after[s]) for s in before if after[s] != before[s]}
+    for s in before:
+        signal.signal(s, before[s])
+    assert not changed, f"test left signal handlers changed: {changed}"

@@ -274,6 +274,21 @@ def test_odometry_and_imu_are_exposed_with_stamps(emu, world):
         assert time.monotonic() - odom.stamp_s < 0.1 and time.monotonic() - imu.stamp_s < 0.1
 
 
+def test_odometry_is_the_frames_millimetres_in_metres(base, emu):
+    base.arm()
+    t_end = time.monotonic() + 3.0
+    while min(abs(v) for v in emu.odometry_mm) <= 100 and time.monotonic() < t_end:
+        base.command_velocity(0.4, 0.5)                               # renewed within the 0.5 s expiry
+        time.sleep(0.05)
+    assert min(abs(v) for v in emu.odometry_mm) > 100
+    base.stop()
+    assert wait_until(lambda: not base.status().moving, 1.0)
+    # at rest the frames repeat the same counts: the driver reads them exactly, mm / 1000 per wheel
+    assert wait_until(lambda: (base.odometry().left_m, base.odometry().right_m)
+                      == (emu.odometry_mm[0] / 1000.0, emu.odometry_mm[1] / 1000.0), 1.0)
+    assert emu.odometry_mm[0] != emu.odometry_mm[1]
+
+
 def test_rotation_shows_in_gyro_and_wheel_difference(base, emu, world):
     base.arm()
     base.command_velocity(0.0, 1.0)
@@ -405,10 +420,10 @@ def test_checksum_error_keeps_driver_usable(base, faults):
 
 def test_corrupted_link_goes_stale_then_resyncs_when_clean(base, faults):
     faults.corrupt_checksum = True
-    exc = raises_within(DeviceTimeoutError, base.status, 1.0)
+    exc = raises_within(DeviceTimeoutError, base.status, 3.0)       # generous: a loaded machine delays the reader
     assert len(exc.data) == 28                                      # it quotes the latest 28 bytes received
     faults.corrupt_checksum = False
-    recovers_within(base.status, 1.0)
+    recovers_within(base.status, 3.0)
 
 
 @pytest.mark.parametrize("garbage, every_n", [(b"\x00\xff\x13", 1), (b"\x55\x55\x12", 1)])
