@@ -20,6 +20,7 @@ then the weighted mean of ALL particles (3, normalised), the agent position ``(x
 
 from __future__ import annotations
 
+import functools
 import itertools
 from dataclasses import dataclass
 from typing import Optional, Tuple
@@ -61,8 +62,8 @@ class Mixture:
 def normalise_particles(theta: np.ndarray, cfg: EnvConfig) -> np.ndarray:
     """Map the prior box onto the unit cube: ``(x / W, y / H, (q - q_lo) / (q_hi - q_lo))``."""
     w, h = cfg.area_m
-    q_lo, q_hi = prior_bounds(cfg)[0][2], prior_bounds(cfg)[1][2]   # the filter's q prior (filter.prior_q_mg_s)
-    return (theta - np.array([0.0, 0.0, q_lo])) / np.array([w, h, max(q_hi - q_lo, 1e-12)])
+    lo, hi = prior_bounds(cfg)                                      # the filter's q prior (filter.prior_q_mg_s)
+    return (theta - np.array([0.0, 0.0, lo[2]])) / np.array([w, h, max(hi[2] - lo[2], 1e-12)])
 
 
 def _kmeanspp(u: np.ndarray, w: np.ndarray, k: int, ridge: float, rng) -> Mixture:
@@ -85,22 +86,21 @@ def _kmeanspp(u: np.ndarray, w: np.ndarray, k: int, ridge: float, rng) -> Mixtur
     return Mixture(np.full((b, k), 1.0 / k), means, covs)
 
 
-def _deviations(ut: np.ndarray, means: np.ndarray):
-    """Per-axis deviations ``d_i = u_i - mu_ki`` as three ``(B, K, N)`` arrays, from ``ut (B, 3, N)``."""
-    return [ut[:, None, i, :] - means[:, :, i, None] for i in range(_DIM)]
+def _deviations(ut: np.ndarray, means: np.ndarray) -> np.ndarray:
+    """Deviations ``u_n - mu_k`` as one ``(B, K, 3, N)`` array, from ``ut (B, 3, N)`` and ``means (B, K, 3)``."""
+    return ut[:, None, :, :] - means[..., None]
 
 
-def _log_gauss(ut: np.ndarray, mix: Mixture) -> np.ndarray:
-    """log N(u_n | mu_k, Sigma_k): ``(B, K, N)``, from transposed particles ``ut (B, 3, N)``.
+def _log_gauss(ut: np.ndarray, mix: Mixture, dev: Optional[np.ndarray] = None) -> np.ndarray:
+    """log N(u_n | mu_k, Sigma_k): ``(B, K, N)``, from transposed particles ``ut (B, 3, N)`` (``dev``: their
+    deviations from ``mix.means``, when the caller has them).
 
-    The 3 x 3 quadratic form is written out (six products), which is several times faster than a batched matmul
-    with an inner dimension of three."""
+    Whole-array operations (one matmul for the precision, one contraction for the quadratic form): at B = 1, the
+    robot's decision, the cost is the count of NumPy calls, not the arithmetic."""
     prec = np.linalg.inv(mix.covs)
     _, logdet = np.linalg.slogdet(mix.covs)
-    d0, d1, d2 = _deviations(ut, mix.means)
-    p = [[prec[:, :, i, j, None] for j in range(_DIM)] for i in range(_DIM)]
-    maha = (d0 * (p[0][0] * d0 + 2.0 * (p[0][1] * d1 + p[0][2] * d2))
-            + d1 * (p[1][1] * d1 + 2.0 * p[1][2] * d2) + p[2][2] * d2 * d2)
+    d = _deviations(ut, mix.means) if dev is None else dev
+    maha = np.einsum("bkin,bkin->bkn", d, prec @ d)
     return -0.5 * (maha + logdet[..., None] + _DIM * np.log(2.0 * np.pi))
 
 
@@ -109,24 +109,21 @@ def em(u: np.ndarray, w: np.ndarray, mix: Mixture, iterations: int, ridge: float
     Generator, one per row, or None for a deterministic re-seed) draws re-seeded components."""
     ut = np.ascontiguousarray(u.transpose(0, 2, 1))                            # (B, 3, N)
     eye = np.eye(_DIM) * ridge
+    d = None                                           # deviations from mix.means, kept from the last M-step
     for _ in range(iterations):
-        logp = _log_gauss(ut, mix) + np.log(np.maximum(mix.weights, 1e-300))[..., None]
+        logp = _log_gauss(ut, mix, d) + np.log(np.maximum(mix.weights, 1e-300))[..., None]
         resp = np.exp(logp - logsumexp(logp, axis=1, keepdims=True))          # (B, K, N)
         wr = resp * w[:, None, :]
         nk = wr.sum(axis=2)                                                  # (B, K)
         safe = np.maximum(nk, 1e-12)
         means = (wr @ u) / safe[..., None]
-        d = _deviations(ut, means)
-        wd = [wr * di for di in d]
-        covs = np.empty(means.shape + (_DIM,))
-        for i in range(_DIM):
-            for j in range(i, _DIM):
-                covs[..., i, j] = covs[..., j, i] = (wd[i] * d[j]).sum(axis=-1) / safe
-        covs += eye
+        d = _deviations(ut, means)                                           # (B, K, 3, N)
+        covs = ((d * wr[:, :, None, :]) @ d.swapaxes(-1, -2)) / safe[..., None, None] + eye
         mix = Mixture(nk / nk.sum(axis=1, keepdims=True), means, covs)
         collapsed = nk < 1e-4
         if collapsed.any():
             _reseed(u, w, mix, collapsed, ridge, rng)
+            d = None                                   # re-seeded means: deviations computed afresh
     return mix
 
 
@@ -145,9 +142,17 @@ def _reseed(u, w, mix: Mixture, collapsed: np.ndarray, ridge: float, rng) -> Non
 
 
 def _reorder(mix: Mixture, order: np.ndarray) -> Mixture:
-    return Mixture(np.take_along_axis(mix.weights, order, axis=1),
-                   np.take_along_axis(mix.means, order[..., None], axis=1),
-                   np.take_along_axis(mix.covs, order[..., None, None], axis=1))
+    """The components of each row ``b`` in the order ``order[b] (K,)``."""
+    rows = np.arange(order.shape[0])[:, None]
+    return Mixture(mix.weights[rows, order], mix.means[rows, order], mix.covs[rows, order])
+
+
+@functools.lru_cache(maxsize=None)
+def _permutations(k: int) -> np.ndarray:
+    """All K! orders of K components, ``(K!, K)`` (read-only: shared between calls)."""
+    perms = np.array(list(itertools.permutations(range(k))))
+    perms.setflags(write=False)
+    return perms
 
 
 def sort_components(mix: Mixture) -> Mixture:
@@ -162,7 +167,7 @@ def match_components(mix: Mixture, previous_means: np.ndarray) -> Mixture:
     k = mix.weights.shape[1]
     if k > _MAX_MATCH_K or k == 1:
         return mix
-    perms = np.array(list(itertools.permutations(range(k))))               # (P, K)
+    perms = _permutations(k)                                                # (P, K)
     d2 = ((mix.means[:, None, :, :] - previous_means[:, :, None, :]) ** 2).sum(-1)   # (B, K_prev, K_new)
     cost = d2[:, np.arange(k)[None, :], perms].sum(-1)                     # (B, P)
     return _reorder(mix, perms[np.argmin(cost, axis=1)])
@@ -307,7 +312,7 @@ class BeliefFeatures:
         self.mix.weights[rows], self.mix.means[rows], self.mix.covs[rows] = mix.weights, mix.means, mix.covs
         self._fresh[rows] = False
         wa = np.exp(logw - logsumexp(logw, axis=1, keepdims=True))
-        mean = np.einsum("bn,bni->bi", wa, normalise_particles(theta, self.cfg))
+        mean = normalise_particles(np.einsum("bn,bni->bi", wa, theta), self.cfg)   # the map is affine
         w_area, h_area = self.cfg.area_m
         pos = np.asarray(position_xy, float) / np.array([w_area, h_area])
         return np.concatenate([mixture_features(mix), mean, pos, wind_feature(plume, self.cfg)],
