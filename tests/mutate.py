@@ -57,6 +57,9 @@ TESTS: Dict[str, Tuple[str, ...]] = {
     "drivers/limo/driver.py": ("tests/drivers/test_limo_driver.py",),
     "mission/failsafe.py": ("tests/mission/test_failsafe.py", "tests/mission/test_docs.py"),
     "mission/phases.py": ("tests/mission/test_phases.py", "tests/mission/test_docs.py"),
+    # the training code (issue 15: new code comes with tests a mutation run cannot slip past); needs torch
+    "fieldste/learn/sac.py": ("tests/learn/test_sac.py",),
+    "fieldste/learn/nets.py": ("tests/learn/test_nets.py",),
 }
 
 OPERATORS = ("cmp_flip", "arith_swap", "num_inc", "num_dec", "num_neg", "bool_flip", "not_cond", "andor_swap",
