@@ -234,6 +234,15 @@ def test_features_of_a_rotated_or_mirrored_world_are_the_mapped_features(env):
         np.testing.assert_allclose(apply_symmetry(base, s), other, atol=1e-5)
 
 
+def test_the_symmetries_of_a_square_are_the_eight_distinct_maps_of_a_group():
+    """D4: eight different signed permutations, closed under composition (none listed twice, none missing)."""
+    from fieldste.features import symmetries
+    mats = [s.R.astype(int) for s in symmetries(load_env_config("lab"))]
+    keys = {m.tobytes() for m in mats}
+    assert len(keys) == 8
+    assert all((a @ b).tobytes() in keys for a in mats for b in mats)
+
+
 def test_a_rectangle_keeps_only_the_symmetries_that_keep_the_axes():
     import dataclasses
 
