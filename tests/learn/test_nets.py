@@ -204,3 +204,37 @@ def test_training_under_the_boundary_guard_never_ends_an_episode_at_the_boundary
     assert np.allclose(action_headings(out["action"]), 0.0, atol=0.05)
     unguarded = Collector(env_cfg, dataclasses.replace(cfg, boundary_guard=False), "cig-sac", 0).collect(params, 40)
     assert "out_of_bounds" in unguarded["episodes"]["failure"]
+
+
+def test_the_networks_default_to_table_ii_sizes():
+    """Table II: first hidden layer 256, second 64, for the actor, the critics and the curiosity module."""
+    from fieldste.learn.nets import SoftQ
+    actor = Actor(10)
+    assert [m.out_features for m in actor.body if isinstance(m, torch.nn.Linear)] == [256, 64]
+    assert actor.mean.in_features == 64
+    assert [m.out_features for m in SoftQ(10).net if isinstance(m, torch.nn.Linear)] == [256, 64, 1]
+    assert [m.out_features for m in Curiosity(10).inverse if isinstance(m, torch.nn.Linear)] == [256, 64, 2]
+
+
+@pytest.mark.parametrize("action", ["direction", "heading"])
+def test_the_squashed_gaussian_std_is_clamped_to_e_minus_5_and_e_2(action):
+    from fieldste.learn.nets import LOG_STD_MAX, LOG_STD_MIN
+    assert (LOG_STD_MIN, LOG_STD_MAX) == (-5.0, 2.0)
+    actor = Actor(3, action, 8, 8)
+    with torch.no_grad():
+        actor.body[2].bias.fill_(1.0)
+        actor.log_std.bias.fill_(1e3)
+        _, hi = actor.dist_params(torch.zeros(2, 3))
+        actor.log_std.bias.fill_(-1e3)
+        _, lo = actor.dist_params(torch.zeros(2, 3))
+    assert torch.all(hi == 2.0) and torch.all(lo == -5.0)
+
+
+def test_a_wrapped_actor_with_a_vanishing_mean_keeps_its_direction():
+    """The unit vector of a mean of length 1e-13 points the mean's way (the 1e-12 guard adds, never flips)."""
+    actor = Actor(3, "wrapped", 8, 8)
+    with torch.no_grad():
+        actor.mean.weight.zero_()
+        actor.mean.bias.copy_(torch.tensor([1e-13, 0.0]))
+        out = actor(torch.zeros(1, 3))
+    assert float(out[0, 0]) > 0.0 and float(out[0, 1]) == 0.0

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import math
 
 import numpy as np
@@ -172,3 +173,90 @@ def test_an_agent_with_symmetry_augment_needs_the_symmetries_and_trains():
               np.zeros(8, np.float32))
     m = sac_update(agent, b)
     assert np.isfinite(m["train/critic_loss"]) and agent.n_updates == 1
+
+
+def test_temperature_loss_is_minus_log_alpha_times_log_pi_plus_target_entropy():
+    """Eq. 28 on numbers: log alpha = 0.5, log pi = (1, 3), H~ = -2: -(0.5 (1 - 2) + 0.5 (3 - 2)) / 2 = 0."""
+    log_alpha = torch.tensor(0.5)
+    assert float(temperature_loss(log_alpha, torch.tensor([1.0, 3.0]), -2.0)) == pytest.approx(0.0, abs=1e-7)
+    assert float(temperature_loss(log_alpha, torch.tensor([1.0, 5.0]), -2.0)) == pytest.approx(-0.5)
+
+
+def _batch(n: int, f: int, seed: int, terminated: float = 0.0) -> Batch:
+    rng = np.random.default_rng(seed)
+    act = rng.standard_normal((n, 2)).astype(np.float32)
+    return Batch(rng.standard_normal((n, f)).astype(np.float32), act / np.linalg.norm(act, axis=1, keepdims=True),
+                 rng.standard_normal(n).astype(np.float32), rng.standard_normal((n, f)).astype(np.float32),
+                 np.full(n, terminated, np.float32))
+
+
+def test_a_checkpoint_restores_every_network_the_curiosity_module_and_the_optimisers():
+    """An agent loaded from another's state_dict continues exactly as the original would: same next update."""
+    cfg = TrainConfig(hidden1=32, hidden2=16, batch_size=32)
+    a = Agent(5, cfg, curiosity=True, seed=0)
+    for s in range(3):
+        sac_update(a, _batch(32, 5, s))
+    buf = io.BytesIO()
+    torch.save(a.state_dict(), buf)  # through bytes, as the trainer's checkpoint file goes
+    buf.seek(0)
+    state = torch.load(buf, weights_only=True)
+    assert sorted(state["modules"]) == ["actor", "curiosity", "q1", "q1_target", "q2", "q2_target"]
+    assert sorted(state["optimisers"]) == ["actor", "alpha", "critic", "curiosity"]
+    b = Agent(5, cfg, curiosity=True, seed=99)
+    b.load_state_dict(state)
+    assert b.n_updates == 3 and b.alpha == a.alpha
+    torch.manual_seed(7)
+    ma = sac_update(a, _batch(32, 5, 10))
+    torch.manual_seed(7)
+    mb = sac_update(b, _batch(32, 5, 10))
+    assert ma == mb
+    for (ka, pa), (kb, pb) in zip(a.curiosity.state_dict().items(), b.curiosity.state_dict().items()):
+        assert ka == kb and torch.equal(pa, pb)
+    with pytest.raises(ValueError, match="checkpoint networks"):
+        Agent(5, cfg, curiosity=False, seed=0).load_state_dict(state)
+
+
+def _freeze_learning(agent: Agent) -> None:
+    for opt in agent.optimisers().values():
+        for group in opt.param_groups:
+            group["lr"] = 0.0
+
+
+def test_the_losses_of_an_update_are_eq24_to_eq27_computed_by_hand():
+    """Terminal rows (y = r^e + eta r^i, eq. 24-25), critics scaled so |Q| > 1: the reported critic loss is eq. 26
+    and the actor loss eq. 27 undivided (no behaviour cloning), from the same actor sample."""
+    cfg = TrainConfig(hidden1=32, hidden2=16, batch_size=32, intrinsic_norm=False, eta=2.5)
+    agent = Agent(5, cfg, curiosity=True, seed=3)
+    _freeze_learning(agent)
+    with torch.no_grad():
+        for q in (agent.q1, agent.q2):
+            q.net[-1].weight.mul_(200.0)
+            q.net[-1].bias.fill_(10.0)
+    b = _batch(32, 5, 4, terminated=1.0)
+    obs, act, rew, nxt = (torch.from_numpy(x) for x in (b.obs, b.action, b.reward, b.next_obs))
+    torch.manual_seed(11)
+    with torch.no_grad():
+        _, _, err = agent.curiosity.losses(obs, act, nxt)
+        y = rew + 2.5 * err
+        q1, q2 = agent.q1(obs, act), agent.q2(obs, act)
+        critic = float((q1 - y).pow(2).mean() + (q2 - y).pow(2).mean())
+        a_all, logp_all, _ = agent.actor.sample(torch.cat([obs, nxt]))
+        a, logp = a_all[:32], logp_all[:32]
+        q_pi = torch.min(agent.q1(obs, a), agent.q2(obs, a))
+        actor = float((agent.alpha * logp - q_pi).mean())
+    assert float(q_pi.abs().mean()) > 1.0
+    torch.manual_seed(11)
+    m = sac_update(agent, b)
+    assert m["train/critic_loss"] == pytest.approx(critic, rel=1e-5)
+    assert m["train/actor_loss"] == pytest.approx(actor, rel=1e-5)
+    assert m["reward/intrinsic"] == pytest.approx(float(err.mean()), rel=1e-5)
+
+
+def test_without_a_cloning_weight_the_demonstrations_are_not_used_and_the_critics_learn_again():
+    cfg = TrainConfig(hidden1=32, hidden2=16, batch_size=32)
+    agent = Agent(5, cfg, curiosity=False, seed=5)
+    m = sac_update(agent, _batch(32, 5, 0), demo=_batch(32, 5, 1), bc_weight=0.0)
+    assert "train/bc_loss" not in m and "train/bc_weight" not in m
+    # the critics are frozen only for the actor step (eq. 27): afterwards every parameter trains again
+    assert all(p.requires_grad for q in (agent.q1, agent.q2) for p in q.parameters())
+    assert not any(p.requires_grad for q in (agent.q1_target, agent.q2_target) for p in q.parameters())
