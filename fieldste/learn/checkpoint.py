@@ -16,6 +16,9 @@ import numpy as np
 import torch
 
 FORMAT = "fieldste-checkpoint"
+PORTABLE_DROPS = ("replay",)
+"""What a portable checkpoint leaves out: the replay buffer (three quarters of a full checkpoint's bytes, ~29 MB of
+40 at 100,000 transitions), which a resumed run refills from its own policy."""
 FORMAT_VERSION = 1
 
 
@@ -47,6 +50,20 @@ def save_atomic(obj: Dict[str, Any], path: str | Path) -> Path:
     finally:
         os.close(fd)
     return p
+
+
+def portable(state: Dict[str, Any]) -> Dict[str, Any]:
+    """``state`` without :data:`PORTABLE_DROPS` (each set to None, and ``portable`` True): small enough (~10 MB) to
+    commit beside a model, so a later session on another machine continues the run with ``--resume``."""
+    return {**state, **{k: None for k in PORTABLE_DROPS}, "portable": True}
+
+
+def make_portable(src: str | Path, dst: str | Path) -> Path:
+    """The portable checkpoint of the full checkpoint ``src``, written atomically to ``dst``."""
+    obj = load(src)
+    for k in ("format", "format_version"):
+        obj.pop(k, None)
+    return save_atomic(portable(obj), dst)
 
 
 def load(path: str | Path, required: Iterable[str] = ()) -> Dict[str, Any]:

@@ -4,7 +4,9 @@ work and the same seed gives the same run (see :mod:`fieldste.learn.collector`).
 
 Run folder ``out/``: ``header.json`` (config, seed, version, commit, resumes), ``metrics.csv`` (one row per
 ``log_every_episodes`` episodes, namespaced keys), ``checkpoint.pt`` (atomic; every ``checkpoint_minutes``, on
-SIGTERM, at ``--max-minutes`` and at the end) and ``learning_curve.png`` (when matplotlib is installed).
+SIGTERM, at ``--max-minutes`` and at the end), ``checkpoint-portable.pt`` (the same without the replay buffer: what
+a later session on another machine resumes from, the buffer refilled by the policy first) and
+``learning_curve.png`` (when matplotlib is installed).
 """
 
 from __future__ import annotations
@@ -37,6 +39,7 @@ from fieldste.learn.replay import ReplayBuffer
 from fieldste.learn.sac import Agent, sac_update
 
 CHECKPOINT = "checkpoint.pt"
+PORTABLE = "checkpoint-portable.pt"
 WINDOW = 100
 CSV_KEYS = ("episodes", "env_steps", "updates", "wall_s", "episode/success_rate", "episode/travel_m",
             "episode/return", "episode/steps", "reward/mi", "reward/distance", "reward/extrinsic",
@@ -139,10 +142,16 @@ class Trainer:
         self.stop_requested = False
         self._state: Optional[dict] = None
         if resume:
+            if not self.ckpt_path.is_file() and (self.out / PORTABLE).is_file():
+                self.ckpt_path = self.out / PORTABLE    # from another machine: the replay buffer starts empty
             if not self.ckpt_path.is_file():
-                raise TrainError(f"--resume: no checkpoint in {self.out} (expected {self.ckpt_path})")
+                raise TrainError(f"--resume: no checkpoint in {self.out} (expected {self.ckpt_path} or "
+                                 f"{self.out / PORTABLE})")
             self._state = checkpoint.load(self.ckpt_path, ("train_config", "env_config", "agent", "replay",
                                                            "collector", "counters"))
+            if self._state.get("portable"):
+                log(f"{self.ckpt_path}: portable checkpoint (no replay buffer): the buffer refills from the "
+                    f"policy before updates resume; the run continues at episode {self._state['counters']['episodes']}")
             for key, mine in (("variant", variant), ("seed", self.seed)):
                 if self._state[key] != mine:
                     raise TrainError(f"{self.ckpt_path}: the run was started with {key} {self._state[key]!r}, "
@@ -178,14 +187,18 @@ class Trainer:
                   "next_row": cfg.log_every_episodes}
         self.acc: Dict[str, float] = {}
         self.acc_n: Dict[str, int] = {}
+        self._refill = 0
         if st is None:
             return
+        if st["replay"] is None:  # portable: no updates until the policy has refilled warmup_steps transitions
+            self._refill = min(max(cfg.warmup_steps, cfg.batch_size), cfg.buffer_size)
         if int(st["obs_size"]) != self.obs_size:
             raise TrainError(f"{self.ckpt_path}: checkpoint observations have {st['obs_size']} features, the env "
                              f"now has {self.obs_size}")
         try:
             self.agent.load_state_dict(st["agent"])
-            self.replay.load_state_dict(checkpoint.tensors_to_arrays(st["replay"]))
+            if st["replay"] is not None:
+                self.replay.load_state_dict(checkpoint.tensors_to_arrays(st["replay"]))
             if self.demo is not None and st.get("demo") is not None:
                 self.demo.load_state_dict(checkpoint.tensors_to_arrays(st["demo"]))
         except (RuntimeError, ValueError, KeyError) as exc:
@@ -194,6 +207,8 @@ class Trainer:
         torch.set_rng_state(st["rng"]["torch"])
         self.rng.bit_generator.state = st["rng"]["replay"]
         self.c.update(st["counters"])
+        if self._refill:
+            self.c["credit"] = 0.0  # the updates the checkpoint left pending had the dropped buffer to sample
         for k, v in st["window"].items():
             self.window[k].extend(v)
         self.acc, self.acc_n = dict(st["acc"]), dict(st["acc_n"])
@@ -211,7 +226,9 @@ class Trainer:
               "collector": blob, "counters": dict(self.c, wall_s=self._wall()),
               "window": {k: list(v) for k, v in self.window.items()}, "acc": dict(self.acc),
               "acc_n": dict(self.acc_n)}
-        checkpoint.save_atomic(st, self.ckpt_path)
+        checkpoint.save_atomic(st, self.out / CHECKPOINT)
+        checkpoint.save_atomic(checkpoint.portable(st), self.out / PORTABLE)
+        self.ckpt_path = self.out / CHECKPOINT
         self._last_ckpt = self.clock()
         from fieldste.learn.curve import write_learning_curve
         write_learning_curve(self.out / "metrics.csv", self.out / "learning_curve.png")
@@ -313,7 +330,7 @@ class Trainer:
                           chunk["terminated"][d])
         n = chunk["env_steps"]
         c["env_steps"] += n
-        if c["env_steps"] >= cfg.warmup_steps and len(self.replay) >= cfg.batch_size:
+        if c["env_steps"] >= cfg.warmup_steps and len(self.replay) >= max(cfg.batch_size, self._refill):
             c["credit"] += cfg.updates_per_step * (n - chunk["warmup_steps"])  # warm-up steps earn no updates
         for k, v in (("reward/mi", chunk["mi_sum"]), ("reward/distance", chunk["distance_sum"])):
             self.acc[k] = self.acc.get(k, 0.0) + v
@@ -413,4 +430,4 @@ def train(env: str, variant: str, episodes: int, seed: int, out: str | Path, cfg
     return Trainer(env, variant, episodes, seed, out, cfg, resume, max_minutes, log).run()
 
 
-__all__: List[str] = ["Trainer", "TrainResult", "TrainError", "train", "CHECKPOINT"]
+__all__: List[str] = ["Trainer", "TrainResult", "TrainError", "train", "CHECKPOINT", "PORTABLE"]

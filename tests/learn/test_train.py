@@ -240,3 +240,35 @@ def test_wrapped_heading_trains_exports_and_runs(tmp_path):
     d = np.angle(np.exp(1j * (np.arctan2(a[:, 1], a[:, 0]) - np.arctan2(b[:, 1], b[:, 0]))))
     assert np.abs(d).max() < 1e-5 and np.allclose(np.linalg.norm(b, axis=1), 1.0, atol=1e-5)
     assert OnnxPolicy(onnx_path, load_env_config("lab")).output_kind == "vector"
+
+
+def test_a_portable_checkpoint_resumes_on_another_machine_with_a_refilled_buffer(tmp_path):
+    """checkpoint-portable.pt is the full checkpoint without the replay buffer: copied alone into a new folder (as a
+    later session on a fresh machine gets it from git), --resume continues the run where it stopped; updates wait
+    until the policy has refilled warmup_steps transitions."""
+    cfg = load_train_config(SMOKE)
+    part = Trainer("lab", "c-sac", 8, 3, tmp_path / "a", cfg, max_minutes=0.5, log=lambda s: None,
+                   clock=FakeClock()).run()
+    assert part.reason == "max_minutes" and 0 < part.episodes < 8
+    full, small = ckpt.load(tmp_path / "a" / "checkpoint.pt"), ckpt.load(tmp_path / "a" / "checkpoint-portable.pt")
+    assert small["replay"] is None and small["portable"] and full["replay"] is not None
+    assert small["counters"] == full["counters"]
+    assert all(torch.equal(v, full["agent"]["modules"]["actor"][k])
+               for k, v in small["agent"]["modules"]["actor"].items())
+    moved = tmp_path / "b"
+    moved.mkdir()
+    for name in ("checkpoint-portable.pt", "header.json", "metrics.csv"):
+        (moved / name).write_bytes((tmp_path / "a" / name).read_bytes())
+    lines = []
+    rest = Trainer("lab", "c-sac", 8, 3, moved, resume=True, log=lines.append, clock=FakeClock()).run()
+    assert rest.reason == "done" and rest.episodes >= 8 and rest.env_steps > part.env_steps
+    assert any("portable checkpoint" in line for line in lines)
+    # the first update after the resume waited for warmup_steps fresh transitions, and none was lost before
+    refill = min(max(cfg.warmup_steps, cfg.batch_size), cfg.buffer_size)
+    assert rest.updates - part.updates <= cfg.updates_per_step * (rest.env_steps - part.env_steps - refill) + 1
+    assert (moved / "checkpoint.pt").is_file() and json.loads((moved / "header.json").read_text())["resumes"]
+    with pytest.raises(TrainError, match="checkpoint-portable.pt"):
+        Trainer("lab", "c-sac", 8, 3, tmp_path / "none", resume=True)
+    # a file of the old layout (or any other run) converts after the fact
+    ckpt.make_portable(tmp_path / "a" / "checkpoint.pt", tmp_path / "c.pt")
+    assert ckpt.load(tmp_path / "c.pt")["replay"] is None
