@@ -120,6 +120,19 @@ def _run_chunk(args) -> List[Dict]:
     return out
 
 
+def _stop_workers(pool: ProcessPoolExecutor) -> None:
+    """Interrupted: drop the chunks not started and stop the workers now. A SIGINT to this process alone (kill -INT,
+    a supervisor; a terminal's Ctrl-C reaches the workers too) would otherwise leave them computing the chunks
+    already queued to them, orphaned, holding this process's stdout and stderr open."""
+    procs = list((getattr(pool, "_processes", None) or {}).values())  # pid -> Process (CPython 3.8-3.14)
+    pool.shutdown(wait=False, cancel_futures=True)
+    for p in procs:
+        if p.is_alive():
+            p.terminate()
+    for p in procs:
+        p.join(10.0)
+
+
 def _progress(done: int, total: int, t0: float, succ: int) -> None:
     frac = done / total
     bar = "#" * int(30 * frac) + "-" * (30 - int(30 * frac))
@@ -184,9 +197,10 @@ def evaluate(env: str, policy: str, scenarios: Sequence[Scenario], seed: int, wo
     finally:
         getattr(mapped, "close", lambda: None)()  # the Ray generator cancels the tasks still pending
         if pool is not None:
-            # interrupted: the chunks not started are dropped (a SIGINT to this process alone, kill -INT or a
-            # supervisor, would otherwise wait for all of them); the running ones finish, then the workers exit
-            pool.shutdown(wait=not interrupted, cancel_futures=interrupted)
+            if interrupted:
+                _stop_workers(pool)
+            else:
+                pool.shutdown()
     results.sort(key=lambda r: r["index"])
     out = summarise(env, policy, seed, results)
     out["max_steps"] = cfg.max_steps

@@ -55,3 +55,19 @@ def test_bad_scenario_file_is_a_clear_error(tmp_path, capsys):
     sc.write_text('{"seed": 1}\n')
     assert main(["evaluate", "--env", "env1", "--scenarios", str(sc), "--no-progress"]) == 2
     assert "line 1: missing key" in capsys.readouterr().err
+
+
+def test_an_interrupted_evaluation_stops_its_workers_at_once():
+    """Ctrl-C (or kill -INT) mid-run: the chunks a worker is computing or has queued are dropped with the workers,
+    not computed first while the interrupted command waits (or outlives it)."""
+    import time
+    from concurrent.futures import ProcessPoolExecutor
+
+    from fieldste.evaluate import _stop_workers
+    pool = ProcessPoolExecutor(max_workers=2)
+    futures = [pool.submit(time.sleep, 600) for _ in range(4)]
+    while len(getattr(pool, "_processes", {})) < 2 or not any(f.running() for f in futures):
+        time.sleep(0.05)
+    procs = list(pool._processes.values())
+    _stop_workers(pool)
+    assert procs and not any(p.is_alive() for p in procs)

@@ -325,12 +325,32 @@ def test_a_signal_stops_the_base_logs_interrupted_and_says_how_to_resume(tmp_pat
     assert log.records[-1]["type"] == "interrupted"
 
 
+def _sigint_default() -> None:
+    """In the child before exec: SIGINT back to its default, so that Python turns it into KeyboardInterrupt. A shell
+    without job control starts background jobs with SIGINT ignored, and Python keeps an inherited SIG_IGN: run from
+    such a job (`pytest &`, a CI step sent to the background), the child would ignore the test's Ctrl-C."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+def _processes_naming(text: str) -> list:
+    """Pids of the live processes whose command line contains ``text`` (Linux /proc)."""
+    found = []
+    for d in Path("/proc").iterdir():
+        try:
+            if d.name.isdigit() and text in (d / "cmdline").read_bytes().decode(errors="replace") \
+                    and (d / "stat").read_text().split(") ")[-1][:1] != "Z":
+                found.append(int(d.name))
+        except OSError:
+            continue
+    return found
+
+
 @pytest.mark.parametrize("workers", [1, 2])
 def test_evaluate_interrupted_keeps_the_finished_episodes_clearly_marked(tmp_path, workers):
     out = tmp_path / "e.json"
     proc = subprocess.Popen([sys.executable, "-m", "mission.cli", "evaluate", "--env", "env1", "--episodes", "400",
                              "--workers", str(workers), "--json", str(out)], cwd=str(ROOT),
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=_sigint_default)
     try:
         deadline = time.monotonic() + 120
         buf = ""
@@ -338,6 +358,8 @@ def test_evaluate_interrupted_keeps_the_finished_episodes_clearly_marked(tmp_pat
             buf += proc.stderr.read(1)
         time.sleep(1.0)
         proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=120)   # what is left to print fits a pipe; the workers hold it open while they live
+        left = _processes_naming(str(out))
         stdout, stderr = proc.communicate(timeout=120)
     finally:
         if proc.poll() is None:
@@ -345,6 +367,7 @@ def test_evaluate_interrupted_keeps_the_finished_episodes_clearly_marked(tmp_pat
             proc.communicate()
     assert proc.returncode == 130, stderr
     assert "Traceback" not in stderr and "interrupted after" in stderr
+    assert left == [], "evaluate's workers outlived it (still computing the chunks queued to them)"
     summary = json.loads(out.read_text())
     assert summary["interrupted"] is True and summary["episodes_requested"] == 400
     assert 0 < summary["episodes"] < 400 == summary["episodes_requested"]
