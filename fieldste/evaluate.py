@@ -129,8 +129,13 @@ def _stop_workers(pool: ProcessPoolExecutor) -> None:
     for p in procs:
         if p.is_alive():
             p.terminate()
+    deadline = time.monotonic() + 5.0
     for p in procs:
-        p.join(10.0)
+        p.join(max(deadline - time.monotonic(), 0.0))
+    for p in procs:
+        if p.is_alive():  # a SIGTERM handler inherited through fork that does not exit: SIGKILL
+            p.kill()
+            p.join(5.0)
 
 
 def _progress(done: int, total: int, t0: float, succ: int) -> None:

@@ -2,6 +2,8 @@
 
 import json
 
+import pytest
+
 from mission.cli import main
 
 KEYS = {"env", "policy", "episodes", "seed", "success_rate", "mean_travel_distance_m", "mean_steps", "failures",
@@ -57,17 +59,38 @@ def test_bad_scenario_file_is_a_clear_error(tmp_path, capsys):
     assert "line 1: missing key" in capsys.readouterr().err
 
 
-def test_an_interrupted_evaluation_stops_its_workers_at_once():
+@pytest.mark.parametrize("parent_sigterm", ["default", "ignoring handler"])
+def test_an_interrupted_evaluation_stops_its_workers_at_once(parent_sigterm):
     """Ctrl-C (or kill -INT) mid-run: the chunks a worker is computing or has queued are dropped with the workers,
-    not computed first while the interrupted command waits (or outlives it)."""
+    not computed first while the interrupted command waits (or outlives it); workers that inherited a SIGTERM
+    handler that does not exit (through fork) are killed."""
+    import signal
     import time
     from concurrent.futures import ProcessPoolExecutor
 
     from fieldste.evaluate import _stop_workers
-    pool = ProcessPoolExecutor(max_workers=2)
-    futures = [pool.submit(time.sleep, 600) for _ in range(4)]
-    while len(getattr(pool, "_processes", {})) < 2 or not any(f.running() for f in futures):
-        time.sleep(0.05)
-    procs = list(pool._processes.values())
+    before = signal.getsignal(signal.SIGTERM)
+    if parent_sigterm != "default":
+        signal.signal(signal.SIGTERM, lambda *_: None)
+    try:
+        pool = ProcessPoolExecutor(max_workers=2)
+        futures = [pool.submit(time.sleep, 600) for _ in range(4)]
+        while len(getattr(pool, "_processes", {})) < 2 or not any(f.running() for f in futures):
+            time.sleep(0.05)
+    finally:
+        signal.signal(signal.SIGTERM, before)
+    pids = list(pool._processes)
     _stop_workers(pool)
-    assert procs and not any(p.is_alive() for p in procs)
+    assert len(pids) == 2 and not any(_running(pid) for pid in pids)
+
+
+def _running(pid: int) -> bool:
+    """Whether ``pid`` is a live process (not gone, not a zombie), from /proc: the executor's own thread may reap
+    a worker before this one does, so Process.is_alive() can read a dead worker as started."""
+    import os
+    try:
+        os.kill(pid, 0)
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[-1].split()[0] != "Z"
+    except (ProcessLookupError, FileNotFoundError):
+        return False
