@@ -54,7 +54,7 @@ def save_atomic(obj: Dict[str, Any], path: str | Path) -> Path:
 
 def portable(state: Dict[str, Any]) -> Dict[str, Any]:
     """``state`` without :data:`PORTABLE_DROPS` (each set to None, and ``portable`` True): small enough (~10 MB) to
-    commit beside a model, so a later session on another machine continues the run with ``--resume``."""
+    carry to another machine (scp, shared storage; never into git), where ``--resume`` continues the run."""
     return {**state, **{k: None for k in PORTABLE_DROPS}, "portable": True}
 
 
