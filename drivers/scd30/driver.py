@@ -52,6 +52,7 @@ from drivers.interfaces import Clock, GasSample, MonotonicClock
 from drivers.scd30 import protocol as p
 
 T = TypeVar("T")
+S = TypeVar("S", bound="FreshReads")
 
 _CLOCK_EPS_S = 1e-9
 
@@ -63,10 +64,11 @@ except ImportError:  # pragma: no cover - not POSIX
 
 
 class FreshReads:
-    """``GasSensor.read`` as both SCD30 transports implement it (Modbus here, I2C in
-    :mod:`drivers.scd30.i2c_driver`): a subclass provides ``_require_open``, ``data_ready``,
-    ``_drop_measurement``, ``read_measurement``, ``_clock``, ``poll_s`` and ``url``, and calls
-    ``_started()`` after every start or reset command."""
+    """What both SCD30 transports share (Modbus here, I2C in :mod:`drivers.scd30.i2c_driver`): ``GasSensor.read``,
+    the start-up once the transport is open, and the context manager. A subclass provides ``open``, ``close``,
+    ``_require_open``, ``_wait_for_firmware``, ``get_interval``, ``set_interval``, ``start_continuous``,
+    ``data_ready``, ``_drop_measurement``, ``read_measurement``, ``_clock``, ``poll_s``, ``interval_s``,
+    ``pressure_mbar`` and ``url``, and calls ``_started()`` after every start or reset command."""
 
     _clock: Clock
     poll_s: float
@@ -74,13 +76,41 @@ class FreshReads:
     _discard_next: bool = False
     samples_discarded: int = 0
 
+    interval_s: int
+    pressure_mbar: int
+
+    def open(self) -> None: ...
+    def close(self) -> None: ...
     def _require_open(self) -> object: ...
+    def _wait_for_firmware(self) -> Tuple[int, int]: ...
+    def get_interval(self) -> int: ...
+    def set_interval(self, interval_s: int) -> None: ...
+    def start_continuous(self, pressure_mbar: int = 0) -> None: ...
     def data_ready(self) -> bool: ...
     def _drop_measurement(self) -> None: ...
     def read_measurement(self) -> GasSample: ...
 
     def _started(self) -> None:
         self._discard_next = True
+
+    def _start_up(self) -> None:
+        """After the transport opened: wait for the firmware, set the interval if the NVM holds another, start
+        continuous measurement; on any failure close again and re-raise."""
+        try:
+            self._wait_for_firmware()
+            if self.get_interval() != self.interval_s:
+                self.set_interval(self.interval_s)
+            self.start_continuous(self.pressure_mbar)
+        except BaseException:
+            self.close()
+            raise
+
+    def __enter__(self: S) -> S:
+        self.open()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
 
     def read(self, timeout_s: float) -> GasSample:
         """The first sample measured after this call began, waiting up to ``timeout_s`` on the clock.
@@ -170,14 +200,7 @@ class SCD30Sensor(FreshReads):
                     if "lock" in str(exc).lower() else "")
             raise ConnectionLostError(f"cannot open port: {exc}{hint}", port=self.url) from exc
         self._ser = ser
-        try:
-            self._wait_for_firmware()
-            if self.get_interval() != self.interval_s:
-                self.set_interval(self.interval_s)
-            self.start_continuous(self.pressure_mbar)
-        except BaseException:
-            self.close()
-            raise
+        self._start_up()
 
     def close(self) -> None:
         """Close the port (continuous measurement keeps running: see the module docstring). Idempotent."""
@@ -189,18 +212,9 @@ class SCD30Sensor(FreshReads):
             except _PORT_ERRORS:
                 pass
 
-    def __enter__(self) -> SCD30Sensor:
-        self.open()
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
-
     @property
     def is_open(self) -> bool:
         return self._ser is not None
-
-    # ------------------------------------------------------------------------------------------- GasSensor
 
     # ------------------------------------------------------------------------------------------- commands
 

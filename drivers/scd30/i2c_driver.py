@@ -100,14 +100,7 @@ class SCD30I2cSensor(FreshReads):
         self._transceiver = tr
         channel = I2cChannel(I2cConnection(tr), slave_address=self.address, crc=CrcCalculator(8, 0x31, 0xFF, 0x00))
         self._dev = Scd30Device(channel)
-        try:
-            self._wait_for_firmware()
-            if self.get_interval() != self.interval_s:
-                self.set_interval(self.interval_s)
-            self.start_continuous(self.pressure_mbar)
-        except BaseException:
-            self.close()
-            raise
+        self._start_up()
 
     def close(self) -> None:
         """Close the bus device (continuous measurement keeps running, as with Modbus). Idempotent."""
@@ -117,13 +110,6 @@ class SCD30I2cSensor(FreshReads):
                 tr.close()
             except OSError:
                 pass
-
-    def __enter__(self) -> SCD30I2cSensor:
-        self.open()
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
 
     @property
     def is_open(self) -> bool:
