@@ -295,6 +295,16 @@ def read_park_results(path: Union[str, Path]) -> Dict[str, List]:
     return {"success": [bool(r >= 100.0) for r in reward], "steps": [int(v) for v in steps]}
 
 
+def _agreement(a: np.ndarray, b: np.ndarray) -> Dict:
+    """Counts of the episodes both succeeded, only ``a``, only ``b`` and neither (boolean arrays, same episodes)."""
+    return {"both": int((a & b).sum()), "only_a": int((a & ~b).sum()), "only_b": int((~a & b).sum()),
+            "neither": int((~a & ~b).sum())}
+
+
+def _mean_over(values: np.ndarray, mask: np.ndarray) -> Optional[float]:
+    return float(values[mask].mean()) if mask.any() else None
+
+
 def compare_episodes(summary: Dict, theirs: Dict[str, List]) -> Dict:
     """Episode-by-episode agreement of ``summary`` (ours, on their scenarios in order) with their results
     (:func:`read_park_results`) over the episodes both ran: how many both solved, only we, only they, neither;
@@ -307,15 +317,29 @@ def compare_episodes(summary: Dict, theirs: Dict[str, List]) -> Dict:
     b = np.array(theirs["success"][:n], bool)
     sa = np.array([e["steps"] for e in ours[:n]], float)
     sb = np.array(theirs["steps"][:n], float)
-    both = a & b
+    c = _agreement(a, b)
     return {
         "episodes": n,
-        "both": int(both.sum()), "only_ours": int((a & ~b).sum()), "only_theirs": int((~a & b).sum()),
-        "neither": int((~a & ~b).sum()),
+        "both": c["both"], "only_ours": c["only_a"], "only_theirs": c["only_b"], "neither": c["neither"],
         "success_rate_ours": float(a.mean()), "success_rate_theirs": float(b.mean()),
-        "mean_steps_both_ours": float(sa[both].mean()) if both.any() else None,
-        "mean_steps_both_theirs": float(sb[both].mean()) if both.any() else None,
+        "mean_steps_both_ours": _mean_over(sa, a & b), "mean_steps_both_theirs": _mean_over(sb, a & b),
     }
+
+
+def paired_episodes(a: Dict, b: Dict) -> Dict:
+    """Two evaluation summaries of the same episodes, episode by episode: how many both policies solved, only
+    ``a``, only ``b``, neither; and each one's mean steps and travel over the episodes both solved (the fair
+    comparison of search length: each policy's own MTD averages over different episodes)."""
+    da, db = a["episodes_detail"], b["episodes_detail"]
+    if len(da) != len(db) or not da:
+        raise ValueError(f"paired: {len(da)} vs {len(db)} episodes: not the same run of scenarios")
+    sa, sb = (np.array([bool(e["success"]) for e in d]) for d in (da, db))
+    both = sa & sb
+    out = {"a": a["policy"], "b": b["policy"], "episodes": len(da), **_agreement(sa, sb)}
+    for name, d in (("a", da), ("b", db)):
+        out[f"mean_steps_both_{name}"] = _mean_over(np.array([e["steps"] for e in d], float), both)
+        out[f"mean_travel_both_{name}_m"] = _mean_over(np.array([e["travel_m"] for e in d], float), both)
+    return out
 
 
 def paper_method(policy: str) -> Optional[str]:
@@ -364,8 +388,12 @@ def compare_summaries(summaries: Sequence[Dict]) -> Dict:
         row[env] = {"sr": 100.0 * s["success_rate"], "mtd_m": s.get("mean_travel_distance_m"),
                     "mean_steps": s.get("mean_steps"), "episodes": s["episodes"], "file": key[3],
                     "decision_ms_median": (s.get("decision_ms") or {}).get("median")}
+    paired = []
+    for env in envs:   # every later run of an environment against its first, episode by episode
+        runs = [s for s in summaries if s["env"] == env]
+        paired += [dict(paired_episodes(runs[0], r), env=env) for r in runs[1:]]
     return {"envs": envs, "rows": list(rows.values()), "scenarios": {e: keys[e][0] for e in envs},
-            "seeds": {e: keys[e][1] for e in envs}, "episodes": {e: keys[e][2] for e in envs}}
+            "seeds": {e: keys[e][1] for e in envs}, "episodes": {e: keys[e][2] for e in envs}, "paired": paired}
 
 
 def format_compare(table: Dict) -> str:
@@ -396,6 +424,13 @@ def format_compare(table: Dict) -> str:
         lines.append("| " + " | ".join(c.ljust(w) for c, w in zip(r, widths)) + " |")
         if j == 0:
             lines.append("|" + "|".join("-" * (w + 2) for w in widths) + "|")
+    for p in table.get("paired", []):
+        line = (f"{p['env']}, episode by episode, {p['a']} vs {p['b']}: both succeed {p['both']}, only the first "
+                f"{p['only_a']}, only the second {p['only_b']}, neither {p['neither']}")
+        if p["both"]:
+            line += (f"; where both succeed: {p['mean_steps_both_a']:.1f} vs {p['mean_steps_both_b']:.1f} steps, "
+                     f"{p['mean_travel_both_a_m']:.1f} vs {p['mean_travel_both_b_m']:.1f} m")
+        lines.append(line)
     return "\n".join(lines)
 
 
@@ -451,4 +486,4 @@ def load_scenarios_for(env: str, n: Optional[int], seed: int, scenarios_file: Op
 
 
 __all__ = ["run_episode", "evaluate", "summarise", "format_table", "load_scenarios_for", "with_max_steps",
-           "read_park_results", "compare_episodes", "format_park_table"]
+           "read_park_results", "compare_episodes", "paired_episodes", "format_park_table"]

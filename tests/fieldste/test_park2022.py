@@ -12,7 +12,7 @@ from scipy.stats import norm
 from fieldste.benchmarks import scenario_file
 from fieldste.config import ConfigError, EnvConfig, from_dict, load_env_config, to_dict
 from fieldste.env import BatchSTEEnv
-from fieldste.evaluate import compare_episodes, format_park_table, read_park_results, with_max_steps
+from fieldste.evaluate import compare_episodes, format_park_table, paired_episodes, read_park_results, with_max_steps
 from fieldste.features import normalise_particles
 from fieldste.filter import (
     ParticleFilter,
@@ -278,6 +278,21 @@ def test_compare_episodes_counts_agreement_episode_by_episode():
     assert (c["both"], c["only_ours"], c["only_theirs"], c["neither"]) == (2, 1, 1, 1)
     assert c["mean_steps_both_ours"] == 20.0 and c["mean_steps_both_theirs"] == 32.0
     assert c["success_rate_ours"] == 0.6 and c["success_rate_theirs"] == 0.6
+
+
+def test_paired_episodes_compares_search_length_only_where_both_policies_succeed():
+    def run(policy, success, steps):
+        return {"policy": policy, "episodes_detail": [{"success": s, "steps": n, "travel_m": 2.0 * n}
+                                                      for s, n in zip(success, steps)]}
+    a = run("onnx:m.onnx", [True, True, False, True], [10, 30, 300, 50])
+    b = run("infotaxis", [True, False, True, True], [20, 300, 60, 40])
+    p = paired_episodes(a, b)
+    assert (p["both"], p["only_a"], p["only_b"], p["neither"]) == (2, 1, 1, 0)
+    assert (p["mean_steps_both_a"], p["mean_steps_both_b"]) == (30.0, 30.0)       # episodes 0 and 3 only
+    assert (p["mean_travel_both_a_m"], p["mean_travel_both_b_m"]) == (60.0, 60.0)
+    assert paired_episodes(a, run("x", [False] * 4, [300] * 4))["mean_steps_both_a"] is None
+    with pytest.raises(ValueError, match="4 vs 3 episodes"):
+        paired_episodes(a, run("x", [True] * 3, [1] * 3))
 
 
 def test_their_results_file_is_read_and_a_bad_one_is_named(tmp_path):

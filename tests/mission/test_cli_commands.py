@@ -170,6 +170,10 @@ def test_compare_prints_table_iv_for_policies_on_the_same_episodes_and_refuses_d
     assert "CIG-SAC (paper, Table IV)" not in out            # lab is not a Table IV environment
     table = json.loads(out_json.read_text())
     assert [r["policy"] for r in table["rows"]] == ["infotaxis", "entrotaxis"] and table["envs"] == ["lab"]
+    (pair,) = table["paired"]                                 # the second run against the first, episode by episode
+    assert (pair["a"], pair["b"], pair["episodes"]) == ("infotaxis", "entrotaxis", 3)
+    assert pair["both"] + pair["only_a"] + pair["only_b"] + pair["neither"] == 3
+    assert "lab, episode by episode, infotaxis vs entrotaxis: both succeed" in out
     code = main(["compare", str(files[("infotaxis", 0)]), str(files[("infotaxis", 1)])])
     err = capsys.readouterr().err
     assert code == 2 and "not the same lab episodes" in err and str(files[("infotaxis", 1)]) in err
