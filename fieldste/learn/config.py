@@ -68,6 +68,8 @@ class TrainConfig:
                                  doc="weight of a behaviour-cloning term on the warm-up (infotaxis) demonstrations in "
                                  "the actor loss, decaying linearly to 0 over bc_updates; 0 = pure SAC")
     bc_updates: int = rng_field(0, lo=0, hi=100_000_000, doc="updates over which bc_weight decays to 0")
+    bc_floor: float = rng_field(0.0, lo=0.0, hi=1e6, doc="the cloning weight never decays below this (0 = down "
+                                "to pure SAC); at most bc_weight")
     boundary_guard: bool = field(default=False, metadata={"doc": "train under the boundary guard the robot runs "
                                                               "learned policies with (a heading that would leave the "
                                                               "area is turned to the closest one that stays): the "
@@ -87,9 +89,19 @@ class TrainConfig:
         if self.bc_weight > 0 and self.warmup_policy != "infotaxis":
             raise ConfigError(f"{path + '.' if path else ''}bc_weight: behaviour cloning needs demonstrations "
                               f"(warmup_policy: infotaxis), got warmup_policy {self.warmup_policy!r}")
+        if self.bc_floor > self.bc_weight:
+            raise ConfigError(f"{path + '.' if path else ''}bc_floor: {self.bc_floor} is above bc_weight "
+                              f"{self.bc_weight} (the weight decays from bc_weight down to bc_floor)")
         if self.batch_size > self.buffer_size:
             raise ConfigError(f"{path + '.' if path else ''}batch_size: {self.batch_size} is larger than "
                               f"buffer_size {self.buffer_size}")
+
+    def bc_weight_at(self, n_updates: int) -> float:
+        """The behaviour-cloning weight at update ``n_updates``: ``bc_weight`` decaying linearly over ``bc_updates``
+        (0 = no cloning at all), never below ``bc_floor``."""
+        if self.bc_weight <= 0 or self.bc_updates <= 0:
+            return 0.0
+        return max(self.bc_floor, self.bc_weight * max(0.0, 1.0 - n_updates / self.bc_updates))
 
     @property
     def action_dim(self) -> int:

@@ -40,6 +40,9 @@ from fieldste.learn.sac import Agent, sac_update
 
 CHECKPOINT = "checkpoint.pt"
 PORTABLE = "checkpoint-portable.pt"
+#: training-config keys a ``--resume --config`` may change (schedules and logging; header.json records each change)
+RESUME_CHANGEABLE = ("bc_weight", "bc_updates", "bc_floor", "checkpoint_minutes", "log_every_episodes",
+                     "progress_seconds")
 WINDOW = 100
 CSV_KEYS = ("episodes", "env_steps", "updates", "wall_s", "episode/success_rate", "episode/travel_m",
             "episode/return", "episode/steps", "reward/mi", "reward/distance", "reward/extrinsic",
@@ -141,6 +144,7 @@ class Trainer:
         self.ckpt_path = self.out / CHECKPOINT
         self.stop_requested = False
         self._state: Optional[dict] = None
+        self.config_changes: Dict[str, list] = {}    # resumed with another schedule: {key: [old, new]}
         if resume:
             if not self.ckpt_path.is_file() and (self.out / PORTABLE).is_file():
                 self.ckpt_path = self.out / PORTABLE    # from another machine: the replay buffer starts empty
@@ -158,9 +162,17 @@ class Trainer:
                                      f"not {mine!r}")
             saved_cfg = from_dict(TrainConfig, self._state["train_config"])
             if cfg is not None and cfg != saved_cfg:
-                diff = sorted(k for k, v in to_dict(cfg).items() if to_dict(saved_cfg)[k] != v)
-                raise TrainError(f"{self.ckpt_path}: --config/--envs differ from the run's training config in "
-                                 f"{diff}; resume without them (the checkpoint's config is used)")
+                old, new = to_dict(saved_cfg), to_dict(cfg)
+                diff = sorted(k for k, v in new.items() if old[k] != v)
+                fixed = [k for k in diff if k not in RESUME_CHANGEABLE]
+                if fixed:
+                    raise TrainError(f"{self.ckpt_path}: --config/--envs differ from the run's training config in "
+                                     f"{fixed}; resume without them (the checkpoint's config is used; only "
+                                     f"{list(RESUME_CHANGEABLE)} may change on --resume)")
+                self.config_changes = {k: [old[k], new[k]] for k in diff}
+                changes = ", ".join(f"{k} {o!r} -> {n!r}" for k, (o, n) in self.config_changes.items())
+                log(f"{self.ckpt_path}: the run continues with {changes}")
+                saved_cfg = cfg
             self.cfg = saved_cfg
             self.env_cfg = from_dict(EnvConfig, self._state["env_config"])
         else:
@@ -253,7 +265,9 @@ class Trainer:
         else:
             head = json.loads(p.read_text()) if p.is_file() else {}
             head.setdefault("resumes", []).append({"utc": now, "episodes": int(self.c["episodes"]),
-                                                   "episodes_target": self.episodes_target})
+                                                   "episodes_target": self.episodes_target,
+                                                   **({"config_changes": self.config_changes}
+                                                      if self.config_changes else {})})
             self._truncate_csv(int(self.c["csv_rows"]))
         tmp = p.with_name(p.name + ".tmp")
         tmp.write_text(json.dumps(head, indent=1) + "\n")
@@ -350,8 +364,8 @@ class Trainer:
         cfg = self.cfg
         for _ in range(n):
             demo, w = None, 0.0
-            if self.demo is not None and len(self.demo) > 0 and cfg.bc_updates > 0:
-                w = cfg.bc_weight * max(0.0, 1.0 - self.agent.n_updates / cfg.bc_updates)
+            if self.demo is not None and len(self.demo) > 0:
+                w = cfg.bc_weight_at(self.agent.n_updates)
                 if w > 0:
                     demo = self.demo.sample(cfg.batch_size, self.rng)
             m = sac_update(self.agent, self.replay.sample(cfg.batch_size, self.rng), demo, w)

@@ -119,6 +119,20 @@ def test_behaviour_cloning_needs_the_infotaxis_warm_up():
         from_dict(TrainConfig, {"bc_weight": 1.0, "bc_updates": 10})
 
 
+
+def test_the_cloning_weight_decays_linearly_to_its_floor_and_never_starts_without_a_schedule():
+    from fieldste.config import ConfigError, from_dict
+    cfg = from_dict(TrainConfig, {"bc_weight": 5.0, "bc_updates": 200, "bc_floor": 0.5, "warmup_policy": "infotaxis"})
+    assert [cfg.bc_weight_at(n) for n in (0, 100, 180, 200, 10_000)] == [5.0, 2.5, 0.5, 0.5, 0.5]
+    assert cfg.bc_weight_at(150) == pytest.approx(1.25)
+    no_floor = from_dict(TrainConfig, {"bc_weight": 5.0, "bc_updates": 200, "warmup_policy": "infotaxis"})
+    assert no_floor.bc_weight_at(200) == 0.0 and no_floor.bc_weight_at(199) == pytest.approx(0.025)
+    assert from_dict(TrainConfig, {"bc_weight": 5.0, "warmup_policy": "infotaxis"}).bc_weight_at(0) == 0.0
+    assert TrainConfig().bc_weight_at(0) == 0.0
+    with pytest.raises(ConfigError, match="bc_floor: 2.0 is above bc_weight 1.0"):
+        from_dict(TrainConfig, {"bc_weight": 1.0, "bc_updates": 10, "bc_floor": 2.0, "warmup_policy": "infotaxis"})
+
+
 def test_augment_maps_s_and_s_next_by_the_same_symmetry_and_turns_the_action_with_them():
     """``symmetry_augment``: each row of a minibatch is mapped by one symmetry of the search, the same for s and
     s'; the heading turns with it (a 2-D action by R, a 1-D heading by the angle of R (cos h, sin h)); reward and

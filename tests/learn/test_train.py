@@ -138,6 +138,30 @@ def test_a_run_folder_is_never_overwritten_and_resume_checks_the_run(tmp_path, t
         Trainer("lab", "sac", 6, 0, tmp_path / "empty", resume=True)
 
 
+def test_resume_may_change_a_schedule_and_records_it_but_not_the_method(tmp_path):
+    """A resumed run may change only the RESUME_CHANGEABLE keys (cloning schedule, logging); header.json records
+    each change and the checkpoint then holds the new config; any other key (here lr) is refused by name."""
+    import dataclasses
+
+    from fieldste.learn.trainer import RESUME_CHANGEABLE
+    cfg = load_train_config(SMOKE)
+    part = Trainer("lab", "c-sac", 8, 3, tmp_path / "r", cfg, max_minutes=0.5, log=lambda s: None,
+                   clock=FakeClock()).run()
+    assert part.reason == "max_minutes"
+    with pytest.raises(TrainError, match=r"differ from the run's training config in \['lr'\]"):
+        Trainer("lab", "c-sac", 8, 3, tmp_path / "r", dataclasses.replace(cfg, lr=1e-3, log_every_episodes=2),
+                resume=True)
+    assert "bc_floor" in RESUME_CHANGEABLE and "lr" not in RESUME_CHANGEABLE
+    lines = []
+    rest = Trainer("lab", "c-sac", 8, 3, tmp_path / "r", dataclasses.replace(cfg, log_every_episodes=2),
+                   resume=True, log=lines.append, clock=FakeClock()).run()
+    assert rest.reason == "done"
+    assert any("continues with log_every_episodes 4 -> 2" in line for line in lines)
+    (entry,) = json.loads((tmp_path / "r" / "header.json").read_text())["resumes"]
+    assert entry["config_changes"] == {"log_every_episodes": [4, 2]}
+    assert ckpt.load(tmp_path / "r" / "checkpoint.pt")["train_config"]["log_every_episodes"] == 2
+
+
 # ------------------------------------------------------------------------------------------------ export
 def test_export_parity_with_onnxruntime_on_1000_observations(trained, tmp_path):
     import onnxruntime as ort
