@@ -1,6 +1,6 @@
 # train-shipped.yaml with a floor under the behaviour-cloning weight (bc_floor 0.5): the env2 run of
-# train-shipped.yaml collapsed (training success over 100 episodes 85 % -> 19 % within 800 episodes) when the
-# cloning weight reached 0. Everything else as train-shipped.yaml (docs/conventions.md, "Learning").
+# train-shipped.yaml collapsed (training success over 100 episodes 85 % -> 19 % within about 250 episodes) when
+# the cloning weight reached 0. Everything else as train-shipped.yaml (docs/conventions.md, "Learning").
 hidden1: 256
 hidden2: 64
 lr: 0.0003
