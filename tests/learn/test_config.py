@@ -69,3 +69,13 @@ def test_variants_are_reward_times_curiosity():
                      "cig-sac": ("active", True)}
     with pytest.raises(ConfigError, match="variant"):
         variant_reward("ppo")
+
+
+def test_the_floor_config_is_the_shipped_config_with_a_cloning_floor():
+    """train-floor.yaml repeats train-shipped.yaml (the loader has no inheritance): the two may differ only in
+    bc_floor, so the env2 model's config cannot drift from the other shipped models'."""
+    import dataclasses
+    shipped = load_train_config(str(TRAIN_CONFIG_DIR / "train-shipped.yaml"))
+    floor = load_train_config(str(TRAIN_CONFIG_DIR / "train-floor.yaml"))
+    assert (shipped.bc_floor, floor.bc_floor) == (0.0, 0.5)
+    assert dataclasses.replace(floor, bc_floor=0.0) == shipped

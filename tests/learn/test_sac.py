@@ -119,7 +119,6 @@ def test_behaviour_cloning_needs_the_infotaxis_warm_up():
         from_dict(TrainConfig, {"bc_weight": 1.0, "bc_updates": 10})
 
 
-
 def test_the_cloning_weight_decays_linearly_to_its_floor_and_never_starts_without_a_schedule():
     from fieldste.config import ConfigError, from_dict
     cfg = from_dict(TrainConfig, {"bc_weight": 5.0, "bc_updates": 200, "bc_floor": 0.5, "warmup_policy": "infotaxis"})
