@@ -1,0 +1,18 @@
+# The Table III ablation at the budget one 2-core machine affords in a session: 4 variants x env1 / env2, one
+# training seed, 1,000 training episodes each (1/60 of Table II's 60,000), on the shipped models' recipe
+# (train-floor.yaml: infotaxis demonstrations, cloning with a floor, a 500-particle training filter). Each model is
+# evaluated on the same 1000 scenarios (seed 0, those of the README's baseline rows) with the 2000-particle filter.
+#   ray start --head --num-cpus 2 ...        # a local cluster: two trials at a time, one CPU each
+#   fieldste sweep table3-small --ray auto   # run (or resume); the table lands in runs/sweeps/table3-small/summary.md
+name: table3-small
+storage: runs/sweeps
+variants: [sac, ig-sac, c-sac, cig-sac]
+envs: [env1, env2]
+seeds: [0]
+episodes: 1000           # 1/60 of Table II's budget: what 8 runs, two at a time, fit into about 2 hours here
+train_config: train-floor.yaml
+cpus_per_trial: 1        # the learner's core; the collector (~35 % of a core) shares the other with its neighbour
+max_failures: 3
+evaluate:
+  episodes: 1000
+  seed: 0
