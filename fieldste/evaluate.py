@@ -329,17 +329,26 @@ def compare_episodes(summary: Dict, theirs: Dict[str, List]) -> Dict:
 def paired_episodes(a: Dict, b: Dict) -> Dict:
     """Two evaluation summaries of the same episodes, episode by episode: how many both policies solved, only
     ``a``, only ``b``, neither; and each one's mean steps and travel over the episodes both solved (the fair
-    comparison of search length: each policy's own MTD averages over different episodes)."""
+    comparison of search length: each policy's own MTD averages over different episodes); ``mcnemar_p``: the
+    exact two-sided McNemar test of equal success rates (binomial on the episodes only one of them solved; 1.0
+    when there are none), the paired test that separates two policies on the same scenarios."""
+    from scipy.stats import binomtest
     da, db = a["episodes_detail"], b["episodes_detail"]
     if len(da) != len(db) or not da:
         raise ValueError(f"paired: {len(da)} vs {len(db)} episodes: not the same run of scenarios")
     sa, sb = (np.array([bool(e["success"]) for e in d]) for d in (da, db))
     both = sa & sb
     out = {"a": a["policy"], "b": b["policy"], "episodes": len(da), **_agreement(sa, sb)}
+    discordant = out["only_a"] + out["only_b"]
+    out["mcnemar_p"] = float(binomtest(out["only_b"], discordant, 0.5).pvalue) if discordant else 1.0
     for name, d in (("a", da), ("b", db)):
         out[f"mean_steps_both_{name}"] = _mean_over(np.array([e["steps"] for e in d], float), both)
         out[f"mean_travel_both_{name}_m"] = _mean_over(np.array([e["travel_m"] for e in d], float), both)
     return out
+
+
+def _p_value(p: float) -> str:
+    return f"{p:.3f}" if p >= 0.001 else f"{p:.1e}"
 
 
 def paper_method(policy: str) -> Optional[str]:
@@ -426,7 +435,7 @@ def format_compare(table: Dict) -> str:
             lines.append("|" + "|".join("-" * (w + 2) for w in widths) + "|")
     for p in table.get("paired", []):
         line = (f"{p['env']}, episode by episode, {p['a']} vs {p['b']}: both succeed {p['both']}, only the first "
-                f"{p['only_a']}, only the second {p['only_b']}, neither {p['neither']}")
+                f"{p['only_a']}, only the second {p['only_b']}, neither {p['neither']} (McNemar p = {_p_value(p['mcnemar_p'])})")
         if p["both"]:
             line += (f"; where both succeed: {p['mean_steps_both_a']:.1f} vs {p['mean_steps_both_b']:.1f} steps, "
                      f"{p['mean_travel_both_a_m']:.1f} vs {p['mean_travel_both_b_m']:.1f} m")

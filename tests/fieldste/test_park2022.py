@@ -291,6 +291,10 @@ def test_paired_episodes_compares_search_length_only_where_both_policies_succeed
     assert (p["mean_steps_both_a"], p["mean_steps_both_b"]) == (30.0, 30.0)       # episodes 0 and 3 only
     assert (p["mean_travel_both_a_m"], p["mean_travel_both_b_m"]) == (60.0, 60.0)
     assert paired_episodes(a, run("x", [False] * 4, [300] * 4))["mean_steps_both_a"] is None
+    assert p["mcnemar_p"] == 1.0                                                   # one each way: no evidence
+    assert paired_episodes(a, a)["mcnemar_p"] == 1.0                               # no discordant episode
+    nine = run("a", [True] * 9 + [False], [1] * 10), run("b", [False] * 9 + [True], [1] * 10)
+    assert paired_episodes(*nine)["mcnemar_p"] == pytest.approx(2 * 11 / 2 ** 10)  # 9 vs 1: P(X <= 1) + P(X >= 9), X ~ B(10, 1/2)
     with pytest.raises(ValueError, match="4 vs 3 episodes"):
         paired_episodes(a, run("x", [True] * 3, [1] * 3))
 
