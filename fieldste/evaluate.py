@@ -435,7 +435,8 @@ def format_compare(table: Dict) -> str:
             lines.append("|" + "|".join("-" * (w + 2) for w in widths) + "|")
     for p in table.get("paired", []):
         line = (f"{p['env']}, episode by episode, {p['a']} vs {p['b']}: both succeed {p['both']}, only the first "
-                f"{p['only_a']}, only the second {p['only_b']}, neither {p['neither']} (McNemar p = {_p_value(p['mcnemar_p'])})")
+                f"{p['only_a']}, only the second {p['only_b']}, neither {p['neither']} "
+                f"(McNemar p = {_p_value(p['mcnemar_p'])})")
         if p["both"]:
             line += (f"; where both succeed: {p['mean_steps_both_a']:.1f} vs {p['mean_steps_both_b']:.1f} steps, "
                      f"{p['mean_travel_both_a_m']:.1f} vs {p['mean_travel_both_b_m']:.1f} m")

@@ -294,7 +294,8 @@ def test_paired_episodes_compares_search_length_only_where_both_policies_succeed
     assert p["mcnemar_p"] == 1.0                                                   # one each way: no evidence
     assert paired_episodes(a, a)["mcnemar_p"] == 1.0                               # no discordant episode
     nine = run("a", [True] * 9 + [False], [1] * 10), run("b", [False] * 9 + [True], [1] * 10)
-    assert paired_episodes(*nine)["mcnemar_p"] == pytest.approx(2 * 11 / 2 ** 10)  # 9 vs 1: P(X <= 1) + P(X >= 9), X ~ B(10, 1/2)
+    # 9 vs 1 discordant episodes: P(X <= 1) + P(X >= 9) for X ~ B(10, 1/2)
+    assert paired_episodes(*nine)["mcnemar_p"] == pytest.approx(2 * 11 / 2 ** 10)
     with pytest.raises(ValueError, match="4 vs 3 episodes"):
         paired_episodes(a, run("x", [True] * 3, [1] * 3))
 
