@@ -125,6 +125,7 @@ def _stop_workers(pool: ProcessPoolExecutor) -> None:
     a supervisor; a terminal's Ctrl-C reaches the workers too) would otherwise leave them computing the chunks
     already queued to them, orphaned, holding this process's stdout and stderr open."""
     procs = list((getattr(pool, "_processes", None) or {}).values())  # pid -> Process (CPython 3.8-3.14)
+    manager = getattr(pool, "_executor_manager_thread", None)  # CPython 3.9-3.14; shutdown() forgets it
     pool.shutdown(wait=False, cancel_futures=True)
     for p in procs:
         if p.is_alive():
@@ -136,6 +137,11 @@ def _stop_workers(pool: ProcessPoolExecutor) -> None:
         if p.is_alive():  # a SIGTERM handler inherited through fork that does not exit: SIGKILL
             p.kill()
             p.join(5.0)
+    # The pool's manager thread sees its workers gone, closes its wake-up pipe and ends. Wait for it: left running,
+    # it races the interpreter's exit hook, which writes to that pipe, and Python 3.11 then prints a traceback
+    # ("Bad file descriptor") after the clean "interrupted" message.
+    if manager is not None:
+        manager.join(5.0)
 
 
 def _progress(done: int, total: int, t0: float, succ: int) -> None:

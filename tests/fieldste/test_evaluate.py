@@ -80,8 +80,12 @@ def test_an_interrupted_evaluation_stops_its_workers_at_once(parent_sigterm):
     finally:
         signal.signal(signal.SIGTERM, before)
     pids = list(pool._processes)
+    manager = pool._executor_manager_thread
     _stop_workers(pool)
     assert len(pids) == 2 and not any(_running(pid) for pid in pids)
+    # and the pool's own thread is over: left running, it races the interpreter's exit hook (a traceback after
+    # the clean "interrupted" message, seen under load on Python 3.11)
+    assert manager is not None and not manager.is_alive()
 
 
 def _running(pid: int) -> bool:
