@@ -206,7 +206,8 @@ command("compare", "Table IV from several `evaluate --json` results on the same 
 # ------------------------------------------------------------------------------------------------ sweep
 def _sweep_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("sweep", metavar="SWEEP.yaml", help="a sweep file, or a shipped sweep's name (table3: "
-                   "fieldste/configs/sweep-table3.yaml, the paper's Table III)")
+                   "fieldste/configs/sweep-table3.yaml, the paper's Table III; table3-small: its 1,000-episode, "
+                   "one-seed version that fits one 2-core machine)")
     _ray_arg(p, "the Ray cluster to run the trials on (HOST:PORT, ray://HOST:10001; bare --ray: auto, the "
                 "cluster started on this machine); needs the cluster and train extras")
     p.add_argument("--check", action="store_true", help="check the sweep file and list its trials; run nothing")
