@@ -42,8 +42,12 @@ def world() -> RobotState:
 
 
 @pytest.fixture
-def faults() -> LimoFaults:
-    return LimoFaults()
+def faults(request) -> LimoFaults:
+    """The emulator's fault knobs. A fault that must hold from the first frame goes in the marker
+    ``@pytest.mark.limo_faults(...)``: set in the test body, after the emulator started, a frame the emulator had
+    already decided to send can still reach the driver (seen once under load)."""
+    marker = request.node.get_closest_marker("limo_faults")
+    return LimoFaults(**(marker.kwargs if marker else {}))
 
 
 @pytest.fixture
@@ -352,8 +356,8 @@ def test_emulator_counts_bad_checksums_from_the_host(emu):
 
 # ------------------------------------------------------------------------------------------------ fault knobs
 
-def test_mute_base_open_times_out_with_no_bytes(emu, faults):
-    faults.drop_outgoing = True
+@pytest.mark.limo_faults(drop_outgoing=True)
+def test_mute_base_open_times_out_with_no_bytes(emu):
     with pytest.raises(DeviceTimeoutError, match="received 0 bytes"):
         make_base(emu.port, open_timeout_s=0.2).open()
 
@@ -370,8 +374,8 @@ def test_dropped_frames_while_running_make_status_stale_then_recover(base, fault
     assert st.armed
 
 
-def test_missing_system_state_fails_open_naming_the_frames_that_did_arrive(emu, faults):
-    faults.drop_ids = (p.ID_SYSTEM_STATE,)
+@pytest.mark.limo_faults(drop_ids=(p.ID_SYSTEM_STATE,))
+def test_missing_system_state_fails_open_naming_the_frames_that_did_arrive(emu):
     with pytest.raises(DeviceTimeoutError) as ei:
         make_base(emu.port, open_timeout_s=0.2).open()
     msg = str(ei.value)
@@ -396,8 +400,8 @@ def test_base_that_ignores_enable_command_mode_fails_arm(emu, faults):
         assert b.armed
 
 
-def test_all_checksums_corrupt_fails_open_and_counts_them(emu, faults):
-    faults.corrupt_checksum = True
+@pytest.mark.limo_faults(corrupt_checksum=True)
+def test_all_checksums_corrupt_fails_open_and_counts_them(emu):
     with pytest.raises(DeviceTimeoutError) as ei:
         make_base(emu.port, open_timeout_s=0.2).open()
     msg = str(ei.value)
@@ -596,8 +600,8 @@ def test_limo_base_passes_the_generic_base_conformance_check(emu, world):
 
 # ------------------------------------------------------------------------------------------------ start-up order
 
-def test_open_sends_the_enable_frame_first_so_a_base_silent_until_enabled_opens(emu, faults):
-    faults.silent_until_enabled = True
+@pytest.mark.limo_faults(silent_until_enabled=True)
+def test_open_sends_the_enable_frame_first_so_a_base_silent_until_enabled_opens(emu):
     b = make_base(emu.port)
     t0 = emu.clock.now()
     b.open()
@@ -680,8 +684,8 @@ def test_a_fault_in_two_consecutive_system_state_frames_disarms(base, emu, fault
     assert "motor_1" in base.status().faults
 
 
-def test_status_when_no_motion_state_ever_arrived_names_0x221(emu, faults):
-    faults.drop_ids = (p.ID_MOTION_STATE,)
+@pytest.mark.limo_faults(drop_ids=(p.ID_MOTION_STATE,))
+def test_status_when_no_motion_state_ever_arrived_names_0x221(emu):
     with make_base(emu.port) as b:
         with pytest.raises(DeviceTimeoutError, match="0x221") as ei:
             b.status()
