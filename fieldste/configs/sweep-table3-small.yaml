@@ -9,7 +9,7 @@ storage: runs/sweeps
 variants: [sac, ig-sac, c-sac, cig-sac]
 envs: [env1, env2]
 seeds: [0]
-episodes: 1000           # 1/60 of Table II's budget: what 8 runs, two at a time, fit into about 2 hours here
+episodes: 1000           # 1/60 of Table II's budget: 8 runs, two at a time, took 1 h 21 min here (README)
 train_config: train-floor.yaml
 cpus_per_trial: 1        # the learner's core; the collector (~35 % of a core) shares the other with its neighbour
 max_failures: 3
