@@ -12,6 +12,12 @@ PANELS = (("episode/success_rate", "success rate (last 100)"), ("episode/travel_
           ("train/alpha", "alpha"), ("reward/intrinsic", "intrinsic reward (raw)"))
 
 
+def empty_panel_note(key: str) -> str:
+    """What a panel without values says: the sac and ig-sac variants have no curiosity, so no intrinsic reward;
+    the training losses start only after the warm-up."""
+    return "no curiosity in this variant" if key.startswith("reward/intrinsic") else "no values yet"
+
+
 def read_metrics(path: str | Path) -> Dict[str, List[Optional[float]]]:
     with open(path, newline="") as f:
         rows = list(csv.DictReader(f))
@@ -39,6 +45,11 @@ def write_learning_curve(csv_path: str | Path, png_path: str | Path) -> Optional
         pts = [(a, b) for a, b in zip(x, m.get(key, [])) if b is not None]
         if pts:
             ax.plot([p[0] for p in pts], [p[1] for p in pts], lw=1.2)
+        else:
+            ax.text(0.5, 0.5, empty_panel_note(key), ha="center", va="center", transform=ax.transAxes,
+                    fontsize=9, color="0.4")
+            ax.set_xticks([])
+            ax.set_yticks([])
         ax.set_title(title, fontsize=9)
         ax.set_xlabel("episodes", fontsize=8)
         ax.grid(alpha=0.3)

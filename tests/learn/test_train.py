@@ -296,3 +296,15 @@ def test_a_portable_checkpoint_resumes_on_another_machine_with_a_refilled_buffer
     # a file of the old layout (or any other run) converts after the fact
     ckpt.make_portable(tmp_path / "a" / "checkpoint.pt", tmp_path / "c.pt")
     assert ckpt.load(tmp_path / "c.pt")["replay"] is None
+
+
+def test_a_learning_curve_panel_without_values_says_why(tmp_path):
+    """The sac and ig-sac variants log no intrinsic reward: its panel names the reason instead of an empty grid."""
+    pytest.importorskip("matplotlib")
+    from fieldste.learn.curve import empty_panel_note, write_learning_curve
+    assert empty_panel_note("reward/intrinsic") == "no curiosity in this variant"
+    assert empty_panel_note("train/critic_loss") == "no values yet"
+    csv_path = tmp_path / "metrics.csv"
+    csv_path.write_text("episodes,episode/success_rate,reward/intrinsic\n100,0.5,\n200,0.6,\n")
+    png = write_learning_curve(csv_path, tmp_path / "curve.png")
+    assert png is not None and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
