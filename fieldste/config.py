@@ -358,6 +358,8 @@ class FeatureConfig:
     ridge: float = rng_field(1e-6, lo=0.0, hi=1.0,
                              doc="covariance ridge, normalised units^2 (a std floor of 1e-3 of the area)")
     n_particles: int = rng_field(500, lo=0, hi=1_000_000, doc="systematic subsample the mixture is fitted to; 0 = all")
+    lookahead: bool = field(default=False, metadata={"doc": "append the look-ahead features (layout 3): what the "
+                                                         "belief predicts one step ahead along 8 headings"})
 
 
 @dataclass(frozen=True)

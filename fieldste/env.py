@@ -12,7 +12,8 @@ moves, measures, and the filter updates; convergence (std_xy < stop_std_m with e
 it, with +10 when the estimate is within the success radius (eq. 23): the one success rule of fieldste.episode.
 ``terminated`` = converged or out of bounds; ``truncated`` = step limit.
 
-Observation: the belief features of :mod:`fieldste.features` (``10 K + 7`` floats, layout ``FEATURE_LAYOUT``).
+Observation: the belief features of :mod:`fieldste.features` (``10 K + 7`` floats, layout ``FEATURE_LAYOUT``;
+``10 K + 23``, layout 3, with ``features.lookahead``).
 Action: ``Box(-pi, pi, (1,))``; any value is accepted and wraps modulo 2 pi.
 """
 
@@ -83,7 +84,7 @@ class BatchSTEEnv:
         self.batch = batch_size
         self.autoreset = autoreset
         self.reward_mode = reward
-        self.obs_size = feature_size(self.cfg.features.n_components)
+        self.obs_size = feature_size(self.cfg.features.n_components, self.cfg.features.lookahead)
         self._scenarios = list(scenarios) if scenarios else None
         self._seed(seed)
         # gymnasium's vector-env attributes (same-step autoreset), when gymnasium is installed

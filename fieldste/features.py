@@ -16,6 +16,10 @@ to ``u = (x_s / W, y_s / H, (q_s - q_lo) / (q_hi - q_lo))`` (the prior box maps 
 their slot within an episode (matched to the previous step's components), sorted by weight only at a cold start;
 then the weighted mean of ALL particles (3, normalised), the agent position ``(x / W, y / H)`` (2) and the wind
 ``(V / V_max) (sin chi, -cos chi)`` (2: the direction the plume extends, eq. 1). Length ``10 K + 7`` (37 for K = 3).
+
+Layout :data:`LOOKAHEAD_LAYOUT` (``features.lookahead: true``) appends what the belief predicts one step ahead along
+the :data:`LOOKAHEAD_HEADINGS` headings ``2 pi j / 8`` (east first, counter-clockwise), on the mixture's subsample
+(:func:`lookahead_features`): ``10 K + 23`` floats (53 for K = 3).
 """
 
 from __future__ import annotations
@@ -28,7 +32,8 @@ from typing import Optional, Tuple
 import numpy as np
 
 from fieldste.config import EnvConfig
-from fieldste.filter import prior_bounds, row_rngs
+from fieldste.episode import next_position
+from fieldste.filter import predict, prior_bounds, row_rngs
 from fieldste.information import subsample
 from fieldste.numerics import logsumexp
 
@@ -38,7 +43,16 @@ _PAIRS = ((0, 1), (0, 2), (1, 2))
 FEATURE_LAYOUT = 2
 """Version of the observation layout. 1: sorted components, std, q / q_max, 10 K + 5 floats. 2: slot-matched
 components, log-std, q over the prior range, all-particle mean, wind; 10 K + 7 floats. Exported models carry it
-(ONNX metadata ``fieldste.feature_layout``) and :class:`fieldste.onnx_policy.OnnxPolicy` refuses another."""
+(ONNX metadata ``fieldste.feature_layout``) and :class:`fieldste.onnx_policy.OnnxPolicy` computes the layout a
+model names (2 or :data:`LOOKAHEAD_LAYOUT`) and refuses any other."""
+
+LOOKAHEAD_LAYOUT = 3
+"""Layout 2 followed by the look-ahead features (``features.lookahead``)."""
+
+LOOKAHEAD_HEADINGS = 8
+"""Headings of the look-ahead features: ``2 pi j / 8``, j = 0..7 (the infotaxis candidates)."""
+
+LAYOUTS = (FEATURE_LAYOUT, LOOKAHEAD_LAYOUT)
 
 LOG_STD_FLOOR = 1e-3
 """Normalised std mapped to 0 by the log-std feature ((log10(std) + 3) / 3)."""
@@ -46,8 +60,36 @@ LOG_STD_FLOOR = 1e-3
 _MAX_MATCH_K = 4  # slot matching tries all K! permutations up to this K; beyond it EM's warm-started order is kept
 
 
-def feature_size(n_components: int) -> int:
-    return 10 * n_components + 7
+def feature_size(n_components: int, lookahead: bool = False) -> int:
+    return 10 * n_components + 7 + (2 * LOOKAHEAD_HEADINGS if lookahead else 0)
+
+
+def feature_layout(lookahead: bool) -> int:
+    """The layout number of the features with or without look-ahead."""
+    return LOOKAHEAD_LAYOUT if lookahead else FEATURE_LAYOUT
+
+
+def lookahead_features(theta: np.ndarray, logw: np.ndarray, position_xy: np.ndarray, plume,
+                       cfg: EnvConfig) -> np.ndarray:
+    """``(B, 16)``: for each heading ``2 pi j / 8`` the belief's prediction of the reading one step ahead, from the
+    mean concentrations ``c_i`` the particles predict there (eq. 1) and the sensor noise ``sigma_T`` (eq. 8):
+
+    - ``log(1 + E_w[c] / sigma_env)``: how much gas the belief expects there (8 floats), then
+    - ``0.5 log(1 + Var_w[c] / E_w[sigma_T(c)^2])``: the information of a Gaussian reading about which particle is
+      right (the linear-Gaussian value of eq. 19's mutual information, in nats; 8 floats). It ranks the headings
+      as infotaxis's binned eq. 19 does at a fraction of its cost.
+
+    Candidates outside the area are evaluated like any other point (the position feature says where the walls
+    are; the boundary guard keeps the robot inside)."""
+    s = cfg.sensor
+    heads = 2.0 * np.pi * np.arange(LOOKAHEAD_HEADINGS) / LOOKAHEAD_HEADINGS
+    cand = next_position(np.asarray(position_xy, float)[:, None, :], heads[None, :], cfg.step_m)   # (B, 8, 2)
+    c = predict(theta, cand, plume)                                                                # (B, 8, n)
+    w = np.exp(logw - logsumexp(logw, axis=1, keepdims=True))[:, None, :]
+    mean = np.sum(w * c, axis=-1)
+    var = np.maximum(np.sum(w * c * c, axis=-1) - mean * mean, 0.0)
+    noise = s.sigma_env ** 2 + s.beta ** 2 * np.sum(w * c * c, axis=-1)
+    return np.concatenate([np.log1p(mean / s.sigma_env), 0.5 * np.log1p(var / noise)], axis=1)
 
 
 @dataclass
@@ -207,11 +249,12 @@ class Symmetry:
 
 
 def symmetries(cfg: EnvConfig) -> Tuple[Symmetry, ...]:
-    """The symmetry group of a search on ``cfg`` as maps of layout-2 state vectors (docs/conventions.md,
+    """The symmetry group of a search on ``cfg`` as maps of its state vectors (docs/conventions.md,
     "Learning"): the plume model is isotropic given the wind, the prior box and the wind range do not prefer a
     direction, so rotating or reflecting the whole world about the area's centre maps a search onto another one of
     the same value. A square area has the 8 rotations and reflections (D4), a rectangle the 4 that keep the axes
-    (identity, the two mirror images, the half turn). The identity is first.
+    (identity, the two mirror images, the half turn). The identity is first. Each maps the 8 look-ahead headings
+    onto each other, so the look-ahead features (layout 3) are permuted.
     Per component, the mean's (x, y) transform as points, the log-stds of x and y swap when the axes do, the
     correlations xy, xq, yq take the signs (and the swap) of R; the all-particle mean and the position transform as
     points; the wind feature as a vector; q and the weights are unchanged."""
@@ -220,12 +263,12 @@ def symmetries(cfg: EnvConfig) -> Tuple[Symmetry, ...]:
     mats = [((1, 0), (0, 1)), ((-1, 0), (0, 1)), ((1, 0), (0, -1)), ((-1, 0), (0, -1))]
     if square:
         mats += [((0, 1), (1, 0)), ((0, -1), (1, 0)), ((0, 1), (-1, 0)), ((0, -1), (-1, 0))]
-    return tuple(_symmetry(np.array(m, float), k) for m in mats)
+    return tuple(_symmetry(np.array(m, float), k, cfg.features.lookahead) for m in mats)
 
 
-def _symmetry(r: np.ndarray, k: int) -> Symmetry:
+def _symmetry(r: np.ndarray, k: int, lookahead: bool = False) -> Symmetry:
     """The state-vector map of the signed permutation ``r`` for ``k`` components (see :func:`symmetries`)."""
-    n = feature_size(k)
+    n = feature_size(k, lookahead)
     perm, sign, offset = np.arange(n), np.ones(n), np.zeros(n)
     src = [int(np.nonzero(r[i])[0][0]) for i in range(2)]     # new axis i reads old axis src[i]
     sg = [float(r[i, src[i]]) for i in range(2)]
@@ -245,6 +288,13 @@ def _symmetry(r: np.ndarray, k: int) -> Symmetry:
     point(10 * k + 3)                                              # position
     for i in range(2):                                             # wind: a vector
         perm[10 * k + 5 + i], sign[10 * k + 5 + i] = 10 * k + 5 + src[i], sg[i]
+    if lookahead:                                                  # heading j of the new world is R @ heading i
+        n_h = LOOKAHEAD_HEADINGS
+        a = 2.0 * np.pi * np.arange(n_h) / n_h
+        old = np.stack([np.cos(a), np.sin(a)], axis=1) @ r           # rows: R^T (cos a_j, sin a_j)
+        src_h = np.mod(np.rint(np.arctan2(old[:, 1], old[:, 0]) / (2.0 * np.pi / n_h)), n_h).astype(int)
+        for block in (10 * k + 7, 10 * k + 7 + n_h):
+            perm[block:block + n_h] = block + src_h
     return Symmetry(r, perm, sign.astype(np.float32), offset.astype(np.float32))
 
 
@@ -267,7 +317,7 @@ class BeliefFeatures:
 
     @property
     def size(self) -> int:
-        return feature_size(self.cfg.features.n_components)
+        return feature_size(self.cfg.features.n_components, self.cfg.features.lookahead)
 
     def reset(self, rows=None) -> None:
         """Forget the mixtures of ``rows`` (all by default): their next fit starts cold."""
@@ -315,5 +365,7 @@ class BeliefFeatures:
         mean = normalise_particles(np.einsum("bn,bni->bi", wa, theta), self.cfg)   # the map is affine
         w_area, h_area = self.cfg.area_m
         pos = np.asarray(position_xy, float) / np.array([w_area, h_area])
-        return np.concatenate([mixture_features(mix), mean, pos, wind_feature(plume, self.cfg)],
-                              axis=1).astype(np.float32)
+        parts = [mixture_features(mix), mean, pos, wind_feature(plume, self.cfg)]
+        if fc.lookahead:
+            parts.append(lookahead_features(fit_theta, fit_logw, position_xy, plume, self.cfg))
+        return np.concatenate(parts, axis=1).astype(np.float32)

@@ -1,8 +1,9 @@
 """A learned policy run with onnxruntime only (no torch on the robot), behind the :class:`fieldste.policies.Policy`
 interface.
 
-The model takes input ``obs``: float32 ``[N, F]`` with ``F = fieldste.features.feature_size(K)`` (the belief
-features of eq. 13, K = ``cfg.features.n_components``), and its first output is either ``[N, 1]`` (heading in
+The model takes input ``obs``: float32 ``[N, F]`` with ``F = fieldste.features.feature_size(K, lookahead)`` (the
+belief features of eq. 13, K = ``cfg.features.n_components``; the look-ahead features too when the model's layout
+metadata is 3, whatever the env config says), and its first output is either ``[N, 1]`` (heading in
 radians, counter-clockwise from +x) or ``[N, 2]`` (a direction vector ``(dx, dy)``; heading = atan2(dy, dx)).
 The model is checked at construction: a missing file, a file onnxruntime cannot load, a missing or different
 feature layout version (metadata ``fieldste.feature_layout``), no ``obs`` input, a wrong feature size or dtype, or an
@@ -12,6 +13,7 @@ the expected versus actual value, so a mission fails at start-up, not at its fir
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import math
 from pathlib import Path
@@ -21,7 +23,7 @@ import numpy as np
 
 from fieldste.config import EnvConfig
 from fieldste.episode import GUARD_STEP_DEG, keep_inside_batch  # noqa: F401 (GUARD_STEP_DEG re-exported)
-from fieldste.features import FEATURE_LAYOUT, BeliefFeatures, feature_size
+from fieldste.features import FEATURE_LAYOUT, LAYOUTS, LOOKAHEAD_LAYOUT, BeliefFeatures, feature_size
 from fieldste.filter import ParticleFilter
 
 INPUT_NAME = "obs"
@@ -70,10 +72,16 @@ class OnnxPolicy:
             raise PolicyModelError(f"{path}: the model does not say which feature layout it was built for (no "
                                    f"{LAYOUT_KEY!r} metadata); this fieldste computes layout {FEATURE_LAYOUT}. "
                                    f"Export it with `fieldste export`.")
-        if str(layout) != str(FEATURE_LAYOUT):
+        if str(layout) not in {str(v) for v in LAYOUTS}:
             raise PolicyModelError(f"{path}: built for feature layout {layout}, but this fieldste computes feature "
-                                   f"layout {FEATURE_LAYOUT} (docs/conventions.md, 'Belief features'); retrain or "
-                                   f"export the model for layout {FEATURE_LAYOUT}")
+                                   f"layouts {' and '.join(map(str, LAYOUTS))} (docs/conventions.md, 'Belief "
+                                   f"features'); retrain or export the model for layout {FEATURE_LAYOUT} or "
+                                   f"{LOOKAHEAD_LAYOUT}")
+        self.layout = int(layout)
+        lookahead = self.layout == LOOKAHEAD_LAYOUT   # the model says which features it reads
+        cfg = dataclasses.replace(cfg, features=dataclasses.replace(cfg.features, lookahead=lookahead))
+        self.cfg = cfg
+        self.n_features = feature_size(cfg.features.n_components, lookahead)
         inputs = {i.name: i for i in self.session.get_inputs()}
         if INPUT_NAME not in inputs:
             raise PolicyModelError(f"{path}: expected an input named {INPUT_NAME!r}, the model has "
@@ -87,7 +95,8 @@ class OnnxPolicy:
                                    f"{shape}")
         if isinstance(shape[1], int) and shape[1] != self.n_features:
             raise PolicyModelError(f"{path}: input {INPUT_NAME!r} has {shape[1]} features, expected "
-                                   f"{self.n_features} (feature_size(K={cfg.features.n_components}))")
+                                   f"{self.n_features} (feature_size(K={cfg.features.n_components}) of layout "
+                                   f"{self.layout})")
         self.output_name = self.session.get_outputs()[0].name
         try:
             out = self._run(np.zeros((1, self.n_features), np.float32))

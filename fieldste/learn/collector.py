@@ -69,9 +69,14 @@ def heading_actions(h: np.ndarray, action, rng: np.random.Generator) -> np.ndarr
     return np.stack([r * np.cos(h), r * np.sin(h)], axis=1).astype(np.float32)
 
 
-def training_env_config(env: str | EnvConfig, n_particles: int) -> EnvConfig:
+def training_env_config(env: str | EnvConfig, n_particles: int, lookahead: Optional[bool] = None) -> EnvConfig:
+    """The env a run trains on: its filter at ``n_particles``; ``lookahead`` (when given) sets the look-ahead
+    features (layout 3) on or off."""
     cfg = load_env_config(env) if isinstance(env, str) else env
-    return dataclasses.replace(cfg, filter=dataclasses.replace(cfg.filter, n_particles=n_particles))
+    cfg = dataclasses.replace(cfg, filter=dataclasses.replace(cfg.filter, n_particles=n_particles))
+    if lookahead is not None:
+        cfg = dataclasses.replace(cfg, features=dataclasses.replace(cfg.features, lookahead=bool(lookahead)))
+    return cfg
 
 
 class _RowFilter(NamedTuple):

@@ -79,6 +79,8 @@ class TrainConfig:
                                                                 "symmetries): 8 (square) or 4 transitions per one "
                                                                 "collected"})
     n_particles: int = rng_field(2000, lo=10, hi=1_000_000, doc="particle count of the training env's filter")
+    lookahead: bool = field(default=False, metadata={"doc": "observe the look-ahead features too (feature layout "
+                                                         "3: the belief's one-step prediction along 8 headings)"})
     envs: int = rng_field(16, lo=1, hi=4096, doc="parallel scenarios B of the batched env")
     chunk_steps: int = rng_field(8, lo=1, hi=100_000, doc="batch steps the collector sends per exchange")
     checkpoint_minutes: float = rng_field(5.0, lo=0.0, hi=1e6, doc="wall-clock period of checkpoints")

@@ -15,7 +15,7 @@ from typing import Dict
 import torch
 
 from fieldste.config import ConfigError, EnvConfig, from_dict
-from fieldste.features import FEATURE_LAYOUT
+from fieldste.features import FEATURE_LAYOUT, feature_layout
 from fieldste.learn import checkpoint
 from fieldste.learn.checkpoint import CheckpointError
 from fieldste.learn.config import TrainConfig
@@ -46,10 +46,11 @@ def export_onnx(checkpoint_path: str | Path, out: str | Path) -> Dict[str, str]:
 
     actor, st = actor_from_checkpoint(checkpoint_path)
     env_cfg = from_dict(EnvConfig, st["env_config"])
-    layout_now = FEATURE_LAYOUT
-    if int(st.get("feature_layout", layout_now)) != layout_now:
+    layout_now = feature_layout(env_cfg.features.lookahead)
+    if int(st.get("feature_layout", FEATURE_LAYOUT)) != layout_now:
         raise CheckpointError(f"{checkpoint_path}: trained on feature layout {st['feature_layout']}, this fieldste "
-                              f"computes layout {layout_now}; the policy would read the wrong features")
+                              f"computes layout {layout_now} for its env config; the policy would read the wrong "
+                              f"features")
     n_out = actor.action_dim
     buf = io.BytesIO()
     dummy = torch.zeros(1, actor.obs_size)

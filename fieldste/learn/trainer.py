@@ -31,7 +31,7 @@ import torch
 
 import fieldste
 from fieldste.config import ConfigError, EnvConfig, from_dict, to_dict
-from fieldste.features import FEATURE_LAYOUT, symmetries
+from fieldste.features import feature_layout, symmetries
 from fieldste.learn import checkpoint
 from fieldste.learn.collector import collector_main, training_env_config
 from fieldste.learn.config import TrainConfig, check_variant, variant_curiosity, variant_reward
@@ -180,7 +180,7 @@ class Trainer:
                 raise TrainError(f"{self.out} already holds a run ({self.ckpt_path}); continue it with --resume "
                                  f"or choose another --out")
             self.cfg = cfg if cfg is not None else TrainConfig()
-            self.env_cfg = training_env_config(env, self.cfg.n_particles)
+            self.env_cfg = training_env_config(env, self.cfg.n_particles, self.cfg.lookahead)
 
     # ----------------------------------------------------------------------------------------------- state
     def _setup(self) -> None:
@@ -230,7 +230,7 @@ class Trainer:
         blob = self.collector.recv("state")
         st = {"variant": self.variant, "seed": self.seed, "env": self.env_cfg.name,
               "env_config": to_dict(self.env_cfg), "train_config": to_dict(self.cfg), "obs_size": self.obs_size,
-              "feature_layout": FEATURE_LAYOUT, "action_dim": self.cfg.action_dim,
+              "feature_layout": feature_layout(self.env_cfg.features.lookahead), "action_dim": self.cfg.action_dim,
               "fieldste_version": fieldste.__version__, "agent": self.agent.state_dict(),
               "replay": checkpoint.arrays_to_tensors(self.replay.state_dict()),
               "demo": None if self.demo is None else checkpoint.arrays_to_tensors(self.demo.state_dict()),
