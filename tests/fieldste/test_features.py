@@ -203,12 +203,17 @@ def test_a_collapsed_component_is_reseeded_on_the_particles():
     assert out.weights[0, 2] == pytest.approx(1e-3 / (1 + 1e-3), rel=1e-3) and out.weights.sum() == pytest.approx(1.0)
 
 
+@pytest.mark.parametrize("lookahead", [False, True], ids=["layout2", "layout3"])
 @pytest.mark.parametrize("env", ["lab", "env1"])
-def test_features_of_a_rotated_or_mirrored_world_are_the_mapped_features(env):
+def test_features_of_a_rotated_or_mirrored_world_are_the_mapped_features(env, lookahead):
     """Rotating / mirroring the particles, the position and the wind about the area's centre gives exactly the
-    state vector that ``apply_symmetry`` computes from the original one (the maps training augments with)."""
+    state vector that ``apply_symmetry`` computes from the original one (the maps training augments with); with
+    the look-ahead features the 8 headings are permuted as the compass is."""
+    import dataclasses
+
     from fieldste.features import apply_symmetry, symmetries
     cfg = load_env_config(env)
+    cfg = dataclasses.replace(cfg, features=dataclasses.replace(cfg.features, lookahead=lookahead))
     w, h = cfg.area_m
     g = np.random.default_rng(0)
     n = 2000
@@ -250,3 +255,72 @@ def test_a_rectangle_keeps_only_the_symmetries_that_keep_the_axes():
     cfg = load_env_config("lab")
     rect = dataclasses.replace(cfg, area_m=(8.0, 5.0))
     assert len(symmetries(rect)) == 4 and all(s.R[0, 1] == 0 for s in symmetries(rect))
+
+
+def _lookahead_cfg(env="lab"):
+    import dataclasses
+    cfg = load_env_config(env)
+    return dataclasses.replace(cfg, features=dataclasses.replace(cfg.features, lookahead=True))
+
+
+def test_the_lookahead_layout_appends_sixteen_floats_after_layout_2():
+    """Layout 3 = layout 2 (37 floats for K = 3) + the belief's predicted reading and its information term at the 8
+    headings 2 pi j / 8; the first 37 floats are unchanged."""
+    from fieldste.features import LOOKAHEAD_LAYOUT, feature_layout
+    assert feature_size(3, lookahead=True) == 53 and LOOKAHEAD_LAYOUT == 3
+    assert feature_layout(False) == FEATURE_LAYOUT and feature_layout(True) == 3
+    rng = np.random.default_rng(1)
+    theta, _ = _blobs(rng)
+    logw = _uniform(len(theta))
+    pos = np.array([[20.0, 20.0]])
+    plain = BeliefFeatures(CFG, 1, [np.random.default_rng(5)])(theta[None], logw, pos, PLUME)
+    la = BeliefFeatures(_lookahead_cfg("env1"), 1, [np.random.default_rng(5)])(theta[None], logw, pos, PLUME)
+    assert plain.shape == (1, 37) and la.shape == (1, 53)
+    np.testing.assert_array_equal(la[:, :37], plain)
+
+
+def test_the_lookahead_information_term_is_the_gaussian_mutual_information():
+    """Two equally likely particles predicting c1 and c2 at a heading: E[c] = (c1 + c2) / 2,
+    Var[c] = ((c1 - c2) / 2)^2, E[sigma_T^2] = sigma_env^2 + beta^2 (c1^2 + c2^2) / 2 (eq. 8); the term is
+    0.5 log(1 + Var / E[sigma_T^2]) and the expected-reading term log(1 + E[c] / sigma_env)."""
+    from fieldste.features import lookahead_features
+    from fieldste.filter import predict
+    cfg = _lookahead_cfg()
+    theta = np.array([[[5.0, 4.0, 200.0], [2.0, 6.0, 80.0]]])
+    logw = np.log(np.array([[0.5, 0.5]]))
+    plume = PlumeParams(np.array([60.0]), np.array([0.2]), np.array([0.3]), np.array([0.4]))
+    pos = np.array([[4.0, 4.0]])
+    out = lookahead_features(theta, logw, pos, plume, cfg)
+    assert out.shape == (1, 16)
+    s = cfg.sensor
+    for j in range(8):
+        a = 2 * np.pi * j / 8
+        xy = pos + cfg.step_m * np.array([[np.cos(a), np.sin(a)]])
+        c1, c2 = predict(theta, xy, plume)[0]
+        var = ((c1 - c2) / 2) ** 2
+        noise = s.sigma_env ** 2 + s.beta ** 2 * (c1 ** 2 + c2 ** 2) / 2
+        assert out[0, j] == pytest.approx(np.log1p((c1 + c2) / 2 / s.sigma_env), rel=1e-9)
+        assert out[0, 8 + j] == pytest.approx(0.5 * np.log1p(var / noise), rel=1e-9)
+
+
+def test_the_lookahead_information_term_prefers_the_heading_infotaxis_takes():
+    """A belief split between two sources north-east and south-west of the robot, with no wind: a step towards
+    either one tells them apart, a step sideways hardly does. The information term's best heading is one of the
+    two infotaxis would take (its binned eq. 19), and the sideways ones score lowest."""
+    from types import SimpleNamespace
+
+    from fieldste.features import lookahead_features
+    from fieldste.policies import make_policy
+    cfg = _lookahead_cfg()
+    g = np.random.default_rng(0)
+    n = 2000
+    theta = np.concatenate([g.normal([5.0, 5.0, 200.0], [0.2, 0.2, 10.0], (n // 2, 3)),
+                            g.normal([3.0, 3.0, 200.0], [0.2, 0.2, 10.0], (n // 2, 3))])[None]
+    logw = _uniform(n)
+    plume = PlumeParams(np.array([100.0]), np.array([0.3]), np.array([0.0]), np.array([0.0]))
+    pos = np.array([[4.0, 4.0]])
+    la = lookahead_features(theta, logw, pos, plume, cfg)[0, 8:]
+    pf = SimpleNamespace(state=SimpleNamespace(theta=theta, logw=logw), plume=plume)   # what infotaxis reads
+    scores = make_policy("infotaxis", cfg).scores(pf, pos[0])
+    assert int(np.argmax(la)) in (1, 5) and int(np.argmax(scores)) in (1, 5)
+    assert la[[3, 7]].max() < la[[1, 5]].min()

@@ -79,3 +79,12 @@ def test_the_floor_config_is_the_shipped_config_with_a_cloning_floor():
     floor = load_train_config(str(TRAIN_CONFIG_DIR / "train-floor.yaml"))
     assert (shipped.bc_floor, floor.bc_floor) == (0.0, 0.5)
     assert dataclasses.replace(floor, bc_floor=0.0) == shipped
+
+
+def test_the_lookahead_config_is_the_floor_config_with_the_lookahead_features():
+    """train-lookahead.yaml repeats train-floor.yaml and differs only in ``lookahead`` (feature layout 3)."""
+    import dataclasses
+    floor = load_train_config(str(TRAIN_CONFIG_DIR / "train-floor.yaml"))
+    la = load_train_config(str(TRAIN_CONFIG_DIR / "train-lookahead.yaml"))
+    assert (floor.lookahead, la.lookahead) == (False, True)
+    assert dataclasses.replace(la, lookahead=False) == floor

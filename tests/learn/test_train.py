@@ -266,6 +266,24 @@ def test_wrapped_heading_trains_exports_and_runs(tmp_path):
     assert OnnxPolicy(onnx_path, load_env_config("lab")).output_kind == "vector"
 
 
+def test_a_lookahead_run_trains_on_layout_3_and_exports_a_layout_3_model(tmp_path):
+    """``lookahead: true``: the run observes 53 floats, its checkpoint says feature layout 3, the exported model
+    carries layout 3 and runs as a policy on a plain env config (the model decides the features)."""
+    import dataclasses
+
+    from fieldste.learn.export import export_onnx
+    from fieldste.onnx_policy import OnnxPolicy
+    run = tmp_path / "la"
+    cfg = dataclasses.replace(load_train_config(SMOKE), lookahead=True)
+    Trainer("lab", "cig-sac", 3, 0, run, cfg, log=lambda s: None).run()
+    st = ckpt.load(run / "checkpoint.pt")
+    assert st["feature_layout"] == 3 and st["obs_size"] == 53 and st["env_config"]["features"]["lookahead"]
+    meta = export_onnx(run / "checkpoint.pt", tmp_path / "la.onnx")
+    assert meta["fieldste.feature_layout"] == "3" and meta["fieldste.obs_size"] == "53"
+    pol = OnnxPolicy(tmp_path / "la.onnx", load_env_config("lab"))
+    assert pol.layout == 3 and pol.n_features == 53
+
+
 def test_a_portable_checkpoint_resumes_on_another_machine_with_a_refilled_buffer(tmp_path):
     """checkpoint-portable.pt is the full checkpoint without the replay buffer: copied alone into a new folder (as a
     later session on a fresh machine gets it from git), --resume continues the run where it stopped; updates wait

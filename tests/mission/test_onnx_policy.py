@@ -119,6 +119,27 @@ def test_a_model_for_another_feature_layout_is_refused_naming_both(tmp_path):
         OnnxPolicy(p, ENV)
 
 
+def test_a_layout_3_model_gets_the_lookahead_features_whatever_the_env_config_says(tmp_path):
+    """The model's metadata decides the features: a layout-3 model reads 53 floats (layout 2's 37, then the 16
+    look-ahead floats) on an env config without ``features.lookahead``; heading = the information term of heading
+    east (float 37 + 8)."""
+    from fieldste.features import lookahead_features
+    f3 = feature_size(ENV.features.n_components, lookahead=True)
+    w = np.zeros((f3, 1))
+    w[F + 8, 0] = 1.0
+    pol = OnnxPolicy(linear_model(tmp_path / "la.onnx", f3, 1, w, np.zeros(1), layout=3), ENV)
+    assert pol.layout == 3 and pol.n_features == 53 and not ENV.features.lookahead
+    pf = a_filter()
+    h = pol.act(pf, (2.0, 2.0))
+    assert pol.last_obs.shape == (1, 53)
+    from fieldste.information import subsample
+    th, lw = subsample(pf.state.theta, pf.state.logw, ENV.features.n_particles)
+    expected = lookahead_features(th, lw, np.array([[2.0, 2.0]]), pf.plume, pol.cfg)[0, 8]
+    assert h == pytest.approx(expected, abs=1e-6) and expected > 0
+    with pytest.raises(PolicyModelError, match=rf"la37.onnx: input 'obs' has {F} features, expected 53 .*layout 3"):
+        OnnxPolicy(linear_model(tmp_path / "la37.onnx", F, 1, np.zeros((F, 1)), np.zeros(1), layout=3), ENV)
+
+
 def test_a_model_of_the_wrong_input_size_fails_with_expected_and_actual(tmp_path):
     p = linear_model(tmp_path / "small.onnx", 10, 2, np.zeros((10, 2)), np.zeros(2))
     with pytest.raises(PolicyModelError, match=rf"small.onnx: input 'obs' has 10 features, expected {F}"):
