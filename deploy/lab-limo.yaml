@@ -17,7 +17,8 @@ conversion:
   temperature_c: 22.0            # the gym's temperature and pressure on the day
   pressure_hpa: 1013.25
   use_sensor_temperature: false
-policy: infotaxis                # or {onnx: /opt/fieldste/models/cig_sac.onnx} once a model is shipped
+policy:                          # the shipped lab model (models/cig-sac-lab.md), where install.sh puts it (PREFIX/models);
+  onnx: /opt/fieldste/models/cig-sac-lab.onnx   # infotaxis is one line away: policy: infotaxis
 plume:                           # what the estimator assumes: measure the draught (V, chi) before each run
   tau_s: 100.0
   D_m2_s: 0.2

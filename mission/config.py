@@ -367,6 +367,18 @@ def _normalise_policy(data: Dict[str, Any]) -> Dict[str, Any]:
     return data
 
 
+def policy_from_flag(text: str) -> PolicyConfig:
+    """A ``--policy`` value (``infotaxis``, ``entrotaxis`` or ``onnx:PATH``) as the config's policy section."""
+    if text.startswith("onnx:"):
+        path = text[len("onnx:"):]
+        if not path:
+            raise ConfigError("--policy onnx:PATH: the path is empty")
+        return PolicyConfig(name="onnx", model_path=path)
+    if text not in POLICY_NAMES or text == "onnx":
+        raise ConfigError(f"--policy: unknown policy {text!r}; use infotaxis, entrotaxis or onnx:PATH")
+    return PolicyConfig(name=text)
+
+
 def mission_config_from_dict(data: Any) -> MissionConfig:
     if not isinstance(data, dict):
         raise ConfigError(f"MissionConfig: expected a mapping, got {type(data).__name__}")
@@ -399,13 +411,21 @@ def load_mission_config(source: str | Path) -> MissionConfig:
         cfg = mission_config_from_dict(data)
     except ConfigError as exc:
         raise ConfigError(f"{p}: {exc}") from None
+    return _model_path_from(cfg, p.parent)
+
+
+def _model_path_from(cfg: MissionConfig, folder: Path) -> MissionConfig:
+    """A relative ``policy.model_path`` read relative to the config's ``folder`` when it exists there (and not in
+    the working folder)."""
     if cfg.policy.model_path and not Path(cfg.policy.model_path).is_absolute():
-        rel = (p.parent / cfg.policy.model_path)
+        rel = (folder / cfg.policy.model_path)
         if rel.exists() and not Path(cfg.policy.model_path).exists():
             cfg = dataclasses.replace(cfg, policy=dataclasses.replace(cfg.policy, model_path=str(rel)))
     return cfg
 
 
 def default_mission_config() -> MissionConfig:
-    """The embedded default: the lab set-up, simulated drivers, simulated clock."""
-    return mission_config_from_dict(yaml.safe_load(DEFAULT_CONFIG_PATH.read_text()))
+    """The embedded default: the lab set-up, simulated drivers, simulated clock, the shipped lab model
+    (``models/cig-sac-lab.onnx``, installed beside the packages)."""
+    cfg = mission_config_from_dict(yaml.safe_load(DEFAULT_CONFIG_PATH.read_text()))
+    return _model_path_from(cfg, DEFAULT_CONFIG_PATH.parent)

@@ -13,7 +13,8 @@ conversion:
   mode: ideal_gas            # (ppm - background) * co2_mg_m3_per_ppm(25 C, 1013.25 hPa) = 1.7989 mg/m^3 per ppm
   temperature_c: 25.0
   pressure_hpa: 1013.25
-policy: infotaxis
+policy:                      # the shipped lab model (models/cig-sac-lab.md); `fieldste demo --policy infotaxis` runs infotaxis
+  onnx: ../models/cig-sac-lab.onnx
 drivers:
   kind: sim
   sim:

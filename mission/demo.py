@@ -24,7 +24,13 @@ from typing import Any, Callable, Dict, Optional, TextIO, Tuple
 
 from fieldste.config import ConfigError, to_dict
 from mission import exits
-from mission.config import MissionConfig, default_mission_config, load_mission_config, mission_config_from_dict
+from mission.config import (
+    MissionConfig,
+    default_mission_config,
+    load_mission_config,
+    mission_config_from_dict,
+    policy_from_flag,
+)
 from mission.exits import Interrupted, stop_signals
 from mission.launch import describe_run
 from mission.log import LOG_NAME, MissionLog, read_log
@@ -144,10 +150,11 @@ def _refuse_real(cfg: MissionConfig, config: Optional[str]) -> None:
 def run_demo(hil: bool = False, seed: Optional[int] = None, out: Optional[str] = None,
              config: Optional[str] = None, max_steps: Optional[int] = None, stream: Optional[TextIO] = None,
              cfg: Optional[MissionConfig] = None, telemetry: Optional[str] = None,
-             realtime: Optional[float] = None) -> Tuple[MissionResult, Path]:
+             realtime: Optional[float] = None, policy: Optional[str] = None) -> Tuple[MissionResult, Path]:
     """Run the demo mission; returns the result and the run folder. ``telemetry``: a Zenoh endpoint the demo
     listens on and publishes telemetry to (``fieldste monitor --connect`` it); ``realtime``: simulated seconds
-    per wall second (1: real time) for a simulated clock."""
+    per wall second (1: real time) for a simulated clock; ``policy``: ``infotaxis``, ``entrotaxis`` or
+    ``onnx:PATH`` in place of the config's."""
     if max_steps is not None and max_steps < 1:
         raise ConfigError(f"--max-steps must be >= 1, got {max_steps}")
     if cfg is None:
@@ -155,6 +162,8 @@ def run_demo(hil: bool = False, seed: Optional[int] = None, out: Optional[str] =
         if hil and seed is None and not config:
             seed = HIL_DEFAULT_SEED
     _refuse_real(cfg, config)
+    if policy is not None:
+        cfg = dataclasses.replace(cfg, policy=policy_from_flag(policy))
     if seed is not None:
         cfg = dataclasses.replace(cfg, seed=int(seed))
     if hil:
@@ -236,6 +245,9 @@ def add_arguments(p) -> None:
     p.add_argument("--out", default=None, help="run folder (default: runs/demo-...)")
     p.add_argument("--config", default=None, help="mission config YAML (default: the embedded one)")
     p.add_argument("--max-steps", type=int, default=None, help="override the step limit (>= 1)")
+    p.add_argument("--policy", default=None, metavar="POLICY",
+                   help="override the config's policy: infotaxis, entrotaxis or onnx:PATH (default: the config's; "
+                        "the embedded config runs the shipped lab model, models/cig-sac-lab.onnx)")
     p.add_argument("--telemetry", default=None, metavar="ENDPOINT", nargs="?", const=DEFAULT_TELEMETRY,
                    help=f"publish telemetry, listening on ENDPOINT (default {DEFAULT_TELEMETRY}), for "
                         f"`fieldste monitor`; use with --realtime")
@@ -249,7 +261,8 @@ def run_cli(args) -> int:
     try:
         with stop_signals():
             result, _ = run_demo(hil=args.hil, seed=args.seed, out=args.out, config=args.config,
-                                 max_steps=args.max_steps, telemetry=args.telemetry, realtime=args.realtime)
+                                 max_steps=args.max_steps, telemetry=args.telemetry, realtime=args.realtime,
+                                 policy=args.policy)
     except Interrupted as exc:
         sys.stderr.write(f"fieldste demo: interrupted by {exc.name}: the base was stopped and the log records it; "
                          f"resume with: fieldste mission --resume {exc.log_path}\n")

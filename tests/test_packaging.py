@@ -50,12 +50,16 @@ def test_installed_wheel_imports_every_package(tmp_path):
         assert f"{pkg}/__init__.py" in names, f"{pkg} missing from the wheel"
     assert "fieldste/configs/env1.yaml" in names and "fieldste/configs/lab.yaml" in names
     assert not any(n.startswith("tests/") for n in names)
+    assert "models/cig-sac-lab.onnx" in names      # the embedded config's policy, beside mission/
     target = tmp_path / "site"
     subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "-q", "--target", str(target), str(wheel)],
                    check=True, capture_output=True)
     code = ("import sys, fieldste, drivers, sim, mission\n"
             "from fieldste.config import load_env_config\n"
             "load_env_config('env1'); load_env_config('lab')\n"
+            "from mission.config import default_mission_config\n"
+            "p = default_mission_config().policy.model_path\n"
+            f"assert p.startswith({str(target)!r}) and __import__('os').path.isfile(p), p\n"
             "for m in (fieldste, drivers, sim, mission):\n"
             f"    assert m.__file__.startswith({str(target)!r}), m.__file__\n")
     subprocess.run([sys.executable, "-I", "-c", f"import sys; sys.path.insert(0, {str(target)!r})\n" + code],

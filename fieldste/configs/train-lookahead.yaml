@@ -1,7 +1,8 @@
 # train-floor.yaml with the look-ahead features (feature layout 3): the belief's one-step prediction along the 8
 # infotaxis headings joins the 37 belief features (docs/conventions.md, "Belief features"). Measured before the
-# change: an actor fitted to infotaxis's decisions matched 24-31 % of them on held-out episodes from the 37 features,
-# 61-64 % with the look-ahead information term. Everything else as train-floor.yaml.
+# change: an actor fitted to infotaxis's decisions matched 24.0 % (lab) and 31.0 % (env1) of them on held-out
+# episodes from the 37 features, 65.0 % and 63.1 % with all 53 (bench/bench_features_clone.py). Everything else
+# as train-floor.yaml.
 hidden1: 256
 hidden2: 64
 lr: 0.0003

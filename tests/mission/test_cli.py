@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 
@@ -44,6 +45,17 @@ def test_demo_prints_a_line_per_step_and_the_result(demo_run, capsys):
     summary = json.loads((demo_run[1].parent / "again" / "summary.json").read_text())
     assert rc == 0 and len(steps) == summary["steps"]
     assert "error to the true source" in text and "travelled" in text and "run folder" in text
+
+
+def test_demo_runs_the_shipped_lab_model_by_default_and_infotaxis_one_flag_away(demo_run, tmp_path):
+    import hashlib
+    model = Path(__file__).resolve().parents[2] / "models" / "cig-sac-lab.onnx"
+    pol = read_log(demo_run[1] / "mission.jsonl").header["policy"]
+    assert pol["name"] == "onnx" and Path(pol["model_path"]).name == "cig-sac-lab.onnx"
+    assert pol["model_sha256"] == hashlib.sha256(model.read_bytes()).hexdigest()
+    assert main(["demo", "--policy", "infotaxis", "--max-steps", "2", "--out", str(tmp_path / "i")]) == exits.MISSED
+    assert read_log(tmp_path / "i" / "mission.jsonl").header["policy"]["name"] == "infotaxis"
+    assert main(["demo", "--policy", "ppo", "--out", str(tmp_path / "p")]) == 2
 
 
 def test_demo_refuses_to_overwrite_a_run_folder(demo_run, capsys):

@@ -24,13 +24,29 @@ def test_embedded_default_is_the_lab_setup_on_simulated_drivers():
     assert (env.name, env.area_m, env.step_m) == ("lab", (8.0, 8.0), 0.5)
     assert cfg.drivers.kind == "sim"
     assert (cfg.sampling.settle_s, cfg.sampling.recovery_s) == (240.0, 5.0)
-    assert cfg.policy.name == "infotaxis"
+    assert cfg.policy.name == "onnx" and Path(cfg.policy.model_path).name == "cig-sac-lab.onnx"
+    assert Path(cfg.policy.model_path).is_file()       # ../models/ from mission/: the checkout's or the wheel's
 
 
 @pytest.mark.parametrize("name, kind", [("lab-limo.yaml", "real"), ("sim.yaml", "sim")])
 def test_deploy_examples_load(name, kind):
     cfg = load_mission_config(ROOT / "deploy" / name)
     assert cfg.drivers.kind == kind
+
+
+def test_the_lab_robot_config_runs_the_shipped_lab_model_from_the_install_prefix():
+    cfg = load_mission_config(ROOT / "deploy" / "lab-limo.yaml")
+    assert (cfg.policy.name, cfg.policy.model_path) == ("onnx", "/opt/fieldste/models/cig-sac-lab.onnx")
+
+
+def test_a_policy_flag_names_a_policy_or_an_onnx_model():
+    from mission.config import policy_from_flag
+    assert policy_from_flag("infotaxis").name == "infotaxis" and policy_from_flag("entrotaxis").name == "entrotaxis"
+    p = policy_from_flag("onnx:models/cig-sac-lab.onnx")
+    assert (p.name, p.model_path) == ("onnx", "models/cig-sac-lab.onnx")
+    for bad, msg in (("onnx:", "the path is empty"), ("onnx", "unknown policy 'onnx'"), ("ppo", "unknown policy 'ppo'")):
+        with pytest.raises(ConfigError, match=msg):
+            policy_from_flag(bad)
 
 
 def test_policy_may_be_a_name_an_onnx_mapping_or_the_full_form():
