@@ -116,8 +116,8 @@ def main(argv=None) -> int:
     print(f"argmax of the look-ahead information term = infotaxis's heading: "
           f"{100 * out['information_term_argmax_is_infotaxis']:.1f} %")
     for name, r in out["fits"].items():
-        print(f"{name:32s} held-out accuracy {100 * r['test_accuracy']:.1f} % (train {100 * r['train_accuracy']:.1f} %),"
-              f" score ratio {r['test_score_ratio']:.3f}")
+        print(f"{name:32s} held-out accuracy {100 * r['test_accuracy']:.1f} % "
+              f"(train {100 * r['train_accuracy']:.1f} %), score ratio {r['test_score_ratio']:.3f}")
     if a.json:
         Path(a.json).write_text(json.dumps(out, indent=2) + "\n")
     return 0

@@ -44,7 +44,8 @@ def test_a_policy_flag_names_a_policy_or_an_onnx_model():
     assert policy_from_flag("infotaxis").name == "infotaxis" and policy_from_flag("entrotaxis").name == "entrotaxis"
     p = policy_from_flag("onnx:models/cig-sac-lab.onnx")
     assert (p.name, p.model_path) == ("onnx", "models/cig-sac-lab.onnx")
-    for bad, msg in (("onnx:", "the path is empty"), ("onnx", "unknown policy 'onnx'"), ("ppo", "unknown policy 'ppo'")):
+    for bad, msg in (("onnx:", "the path is empty"), ("onnx", "unknown policy 'onnx'"),
+                     ("ppo", "unknown policy 'ppo'")):
         with pytest.raises(ConfigError, match=msg):
             policy_from_flag(bad)
 

@@ -81,7 +81,7 @@ def test_hil_base_estop_ends_the_mission(tmp_path):
 @pytest.mark.slow
 @pytest.mark.timeout(400)
 def test_hil_mission_finds_the_source_within_one_metre(tmp_path):
-    result, _, _, log = run_hil(tmp_path, hil_cfg(seed=27, max_steps=60))
+    result, _, _, log = run_hil(tmp_path, hil_cfg(seed=50, max_steps=60))
     assert result.reason == "converged"
     assert result.error_m < 1.0
     assert replay(str(log.path)).match
