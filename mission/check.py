@@ -9,7 +9,7 @@ from dataclasses import dataclass
 from typing import List, Optional
 
 from drivers.errors import DriverError
-from mission.config import MissionConfig
+from mission.config import MissionConfig, policy_label
 from mission.rig import build_rig
 from mission.runner import make_mission_policy
 
@@ -100,7 +100,8 @@ def run_check(cfg: MissionConfig, config_name: Optional[str]) -> int:
     from mission import exits
     from mission.launch import RobotLock, RobotLocked, describe_run, lock_path
     print(f"config ok: {config_name or '(embedded default)'}: env {cfg.env}, drivers {cfg.drivers.kind}, "
-          f"policy {cfg.policy.name}; {describe_run(cfg).split(':')[0]} (--check never moves it)")
+          f"policy {policy_label(cfg.policy.name, cfg.policy.model_path)}; {describe_run(cfg).split(':')[0]} "
+          f"(--check never moves it)")
     try:
         with RobotLock(lock_path(cfg), "mission --check"):
             results = check_drivers(cfg) + check_telemetry(cfg)

@@ -367,6 +367,13 @@ def _normalise_policy(data: Dict[str, Any]) -> Dict[str, Any]:
     return data
 
 
+def policy_label(name: Optional[str], model_path: Optional[str] = None) -> str:
+    """``infotaxis``, or ``onnx (cig-sac-lab.onnx)``: a policy as the demo, ``--check`` and figures name it."""
+    if name == "onnx" and model_path:
+        return f"onnx ({Path(str(model_path)).name})"
+    return str(name)
+
+
 def policy_from_flag(text: str) -> PolicyConfig:
     """A ``--policy`` value (``infotaxis``, ``entrotaxis`` or ``onnx:PATH``) as the config's policy section."""
     if text.startswith("onnx:"):

@@ -30,6 +30,7 @@ from mission.config import (
     load_mission_config,
     mission_config_from_dict,
     policy_from_flag,
+    policy_label,
 )
 from mission.exits import Interrupted, stop_signals
 from mission.launch import describe_run
@@ -186,7 +187,8 @@ def run_demo(hil: bool = False, seed: Optional[int] = None, out: Optional[str] =
         pace = ("as fast as it computes" if realtime is None else
                 f"paced at {realtime:g} x real time" if realtime != 1 else "paced in real time")
         pr._p(f"fieldste demo: {env.name} set-up ({env.area_m[0]:g} m x {env.area_m[1]:g} m, {env.step_m:g} m "
-              f"steps); {describe_run(cfg)}, {pace}; policy {cfg.policy.name}, seed {cfg.seed}; settle "
+              f"steps); {describe_run(cfg)}, {pace}; policy {policy_label(cfg.policy.name, cfg.policy.model_path)}, "
+              f"seed {cfg.seed}; settle "
               f"{cfg.sampling.settle_s:g} s, recovery {cfg.sampling.recovery_s:g} s (simulated time).")
     policy, info = make_mission_policy(cfg, env)       # a bad ONNX model fails here, before any driver opens
     rig = build_rig(cfg, env)

@@ -23,6 +23,7 @@ import numpy as np
 from fieldste.config import EnvConfig, from_dict
 from fieldste.filter import Estimate, ParticleFilter, PlumeParams
 from fieldste.scenarios import Scenario
+from mission.config import policy_label
 from mission.log import LogContents, LogError, read_log
 from mission.plot import MissionFigure
 
@@ -193,7 +194,7 @@ def _title(log: LogContents) -> str:
             outcome += f", {float(res['travel_m']):.1f} m travelled"
     kind = h.get("driver_kind") or cfg.get("drivers", {}).get("kind", "?")
     return (f"{h.get('robot_id', '?')}: env {env or cfg.get('env', '?')}, seed {h.get('seed', '?')}, policy "
-            f"{pol.get('name', '?')}, {kind} drivers: {outcome}")
+            f"{policy_label(pol.get('name', '?'), pol.get('model_path'))}, {kind} drivers: {outcome}")
 
 
 def mission_figure(log: LogContents, pf: Optional[ParticleFilter] = None,

@@ -120,7 +120,8 @@ def test_readings_are_converted_from_ppm_above_background(nominal):
 def test_the_log_holds_header_decisions_and_every_sample(nominal):
     _, runner, log = nominal
     h = log.header
-    assert h["policy"]["name"] == "infotaxis" and h["driver_kind"] == "sim" and h["filter_seed"] == [0, 1]
+    assert h["policy"]["name"] == "onnx" and len(h["policy"]["model_sha256"]) == 64   # the default: the lab model
+    assert h["driver_kind"] == "sim" and h["filter_seed"] == [0, 1]
     assert set(h["drivers"]) == {"base", "gas", "pose", "clock"} and h["truth"] is not None
     assert len(log.of("sample")) == runner.samples_read
     assert all(d["decision_ms"] > 0 and d["heading_rad"] is not None for d in log.of("decision"))

@@ -54,7 +54,7 @@ def test_a_monitor_sees_the_missions_phase_readings_and_estimate(tmp_path):
     assert view.phase.area_m == (0.0, 8.0, 0.0, 8.0)
     assert view.n_readings >= 1 and view.estimate is not None
     assert abs(view.estimate.mean_xyq[0] - log.last("filter")["mean_xyq"][0]) < 1e-3
-    assert view.decision is not None and view.decision.policy == "infotaxis"
+    assert view.decision is not None and view.decision.policy == "onnx"
     assert view.health is not None and view.health.level == "none"
     assert tel.stats().published > 3 * result.steps
 

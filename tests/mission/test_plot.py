@@ -70,7 +70,8 @@ def test_the_mission_figure_has_axes_in_metres_a_colour_bar_a_legend_and_a_title
     assert main_ax.get_xlabel() == "x (m)" and main_ax.get_ylabel() == "y (m)"
     assert cbar.get_ylabel() == "true mean concentration (mg/m^3, log scale)"
     title = fig._suptitle.get_text()
-    assert "env lab" in title and "seed 0" in title and "policy infotaxis" in title and "step_limit" in title
+    assert "env lab" in title and "seed 0" in title and "step_limit" in title
+    assert "policy onnx (cig-sac-lab.onnx)" in title
     labels = [t.get_text() for t in fig.legends[0].get_texts()]
     for want in ("start (step 0)", "true source", "estimate", "estimate 1-sigma ellipse", "estimate 2-sigma ellipse",
                  "final particles (1000 drawn)"):
