@@ -14,12 +14,10 @@ information term alone is infotaxis's heading. docs/conventions.md ("Belief feat
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import sys
 import time
 from pathlib import Path
-from types import SimpleNamespace
 
 import numpy as np
 
@@ -29,7 +27,8 @@ import torch  # noqa: E402
 
 from fieldste.config import load_env_config  # noqa: E402
 from fieldste.env import BatchSTEEnv  # noqa: E402
-from fieldste.features import LOOKAHEAD_HEADINGS, feature_size  # noqa: E402
+from fieldste.features import LOOKAHEAD_HEADINGS, feature_size, with_lookahead  # noqa: E402
+from fieldste.learn.collector import row_filter  # noqa: E402
 from fieldste.policies import make_policy  # noqa: E402
 
 B = 16
@@ -37,8 +36,7 @@ B = 16
 
 def collect(env_name: str, steps: int, seed: int):
     """Infotaxis's decisions: observations (layout 3), its scores (8) and heading index, episode ids."""
-    cfg = load_env_config(env_name)
-    cfg = dataclasses.replace(cfg, features=dataclasses.replace(cfg.features, lookahead=True))
+    cfg = with_lookahead(load_env_config(env_name), True)
     env = BatchSTEEnv(cfg, batch_size=B, seed=seed, autoreset=True, reward="sparse")
     obs, _ = env.reset()
     info = make_policy("infotaxis", cfg)
@@ -47,10 +45,8 @@ def collect(env_name: str, steps: int, seed: int):
     ep, nxt, successes = np.arange(B), B, []
     for _ in range(steps):
         sc, h = np.zeros((B, LOOKAHEAD_HEADINGS)), np.zeros(B)
-        for i in range(B):  # infotaxis reads only pf.state.theta / logw and pf.plume
-            view = SimpleNamespace(state=SimpleNamespace(theta=env.state.theta[i:i + 1],
-                                                         logw=env.state.logw[i:i + 1]), plume=env.plume.take([i]))
-            h[i] = info.act(view, env.pos[i])
+        for i in range(B):
+            h[i] = info.act(row_filter(env, i), env.pos[i])
             sc[i] = info.last_scores
         rows["obs"].append(obs.copy())
         rows["scores"].append(sc)

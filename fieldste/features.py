@@ -24,6 +24,7 @@ the :data:`LOOKAHEAD_HEADINGS` headings ``2 pi j / 8`` (east first, counter-cloc
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import itertools
 from dataclasses import dataclass
@@ -36,6 +37,7 @@ from fieldste.episode import next_position
 from fieldste.filter import predict, prior_bounds, row_rngs
 from fieldste.information import subsample
 from fieldste.numerics import logsumexp
+from fieldste.policies import candidate_headings
 
 _DIM = 3
 _PAIRS = ((0, 1), (0, 2), (1, 2))
@@ -69,6 +71,11 @@ def feature_layout(lookahead: bool) -> int:
     return LOOKAHEAD_LAYOUT if lookahead else FEATURE_LAYOUT
 
 
+def with_lookahead(cfg: EnvConfig, lookahead: bool) -> EnvConfig:
+    """``cfg`` with the look-ahead features (layout 3) on or off."""
+    return dataclasses.replace(cfg, features=dataclasses.replace(cfg.features, lookahead=bool(lookahead)))
+
+
 def lookahead_features(theta: np.ndarray, logw: np.ndarray, position_xy: np.ndarray, plume,
                        cfg: EnvConfig) -> np.ndarray:
     """``(B, 16)``: for each heading ``2 pi j / 8`` the belief's prediction of the reading one step ahead, from the
@@ -82,13 +89,14 @@ def lookahead_features(theta: np.ndarray, logw: np.ndarray, position_xy: np.ndar
     Candidates outside the area are evaluated like any other point (the position feature says where the walls
     are; the boundary guard keeps the robot inside)."""
     s = cfg.sensor
-    heads = 2.0 * np.pi * np.arange(LOOKAHEAD_HEADINGS) / LOOKAHEAD_HEADINGS
+    heads = candidate_headings(LOOKAHEAD_HEADINGS)
     cand = next_position(np.asarray(position_xy, float)[:, None, :], heads[None, :], cfg.step_m)   # (B, 8, 2)
     c = predict(theta, cand, plume)                                                                # (B, 8, n)
     w = np.exp(logw - logsumexp(logw, axis=1, keepdims=True))[:, None, :]
     mean = np.sum(w * c, axis=-1)
-    var = np.maximum(np.sum(w * c * c, axis=-1) - mean * mean, 0.0)
-    noise = s.sigma_env ** 2 + s.beta ** 2 * np.sum(w * c * c, axis=-1)
+    second = np.sum(w * c * c, axis=-1)                                                           # E_w[c^2]
+    var = np.maximum(second - mean * mean, 0.0)
+    noise = s.sigma_env ** 2 + s.beta ** 2 * second
     return np.concatenate([np.log1p(mean / s.sigma_env), 0.5 * np.log1p(var / noise)], axis=1)
 
 
@@ -290,7 +298,7 @@ def _symmetry(r: np.ndarray, k: int, lookahead: bool = False) -> Symmetry:
         perm[10 * k + 5 + i], sign[10 * k + 5 + i] = 10 * k + 5 + src[i], sg[i]
     if lookahead:                                                  # heading j of the new world is R @ heading i
         n_h = LOOKAHEAD_HEADINGS
-        a = 2.0 * np.pi * np.arange(n_h) / n_h
+        a = candidate_headings(n_h)
         old = np.stack([np.cos(a), np.sin(a)], axis=1) @ r           # rows: R^T (cos a_j, sin a_j)
         src_h = np.mod(np.rint(np.arctan2(old[:, 1], old[:, 0]) / (2.0 * np.pi / n_h)), n_h).astype(int)
         for block in (10 * k + 7, 10 * k + 7 + n_h):

@@ -13,7 +13,6 @@ the expected versus actual value, so a mission fails at start-up, not at its fir
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import math
 from pathlib import Path
@@ -23,7 +22,7 @@ import numpy as np
 
 from fieldste.config import EnvConfig
 from fieldste.episode import GUARD_STEP_DEG, keep_inside_batch  # noqa: F401 (GUARD_STEP_DEG re-exported)
-from fieldste.features import FEATURE_LAYOUT, LAYOUTS, LOOKAHEAD_LAYOUT, BeliefFeatures, feature_size
+from fieldste.features import FEATURE_LAYOUT, LAYOUTS, LOOKAHEAD_LAYOUT, BeliefFeatures, feature_size, with_lookahead
 from fieldste.filter import ParticleFilter
 
 INPUT_NAME = "obs"
@@ -79,7 +78,7 @@ class OnnxPolicy:
                                    f"{LOOKAHEAD_LAYOUT}")
         self.layout = int(layout)
         lookahead = self.layout == LOOKAHEAD_LAYOUT   # the model says which features it reads
-        cfg = dataclasses.replace(cfg, features=dataclasses.replace(cfg.features, lookahead=lookahead))
+        cfg = with_lookahead(cfg, lookahead)
         self.cfg = cfg
         self.n_features = feature_size(cfg.features.n_components, lookahead)
         inputs = {i.name: i for i in self.session.get_inputs()}

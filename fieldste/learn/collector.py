@@ -19,6 +19,7 @@ import numpy as np
 from fieldste.config import EnvConfig, load_env_config
 from fieldste.env import BatchSTEEnv
 from fieldste.episode import keep_inside_batch
+from fieldste.features import with_lookahead
 from fieldste.learn.config import TrainConfig, variant_reward
 
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
@@ -74,9 +75,7 @@ def training_env_config(env: str | EnvConfig, n_particles: int, lookahead: Optio
     features (layout 3) on or off."""
     cfg = load_env_config(env) if isinstance(env, str) else env
     cfg = dataclasses.replace(cfg, filter=dataclasses.replace(cfg.filter, n_particles=n_particles))
-    if lookahead is not None:
-        cfg = dataclasses.replace(cfg, features=dataclasses.replace(cfg.features, lookahead=bool(lookahead)))
-    return cfg
+    return cfg if lookahead is None else with_lookahead(cfg, lookahead)
 
 
 class _RowFilter(NamedTuple):
@@ -84,6 +83,13 @@ class _RowFilter(NamedTuple):
 
     state: Any
     plume: Any
+
+
+def row_filter(env: BatchSTEEnv, i: int) -> _RowFilter:
+    """Row ``i`` of ``env``'s filter as a B = 1 filter, for an information policy's ``act`` / ``scores``
+    (InformationPolicy reads only ``pf.state.theta`` / ``logw`` and ``pf.plume``)."""
+    return _RowFilter(dataclasses.replace(env.state, theta=env.state.theta[i:i + 1], logw=env.state.logw[i:i + 1]),
+                      env.plume.take([i]))
 
 
 class Collector:
@@ -108,10 +114,8 @@ class Collector:
         if self._infotaxis is None:
             self._infotaxis = make_policy("infotaxis", env.cfg)
         out = np.zeros(b)
-        for i in range(b):  # InformationPolicy reads only pf.state.theta / logw and pf.plume
-            view = _RowFilter(dataclasses.replace(env.state, theta=env.state.theta[i:i + 1],
-                                                  logw=env.state.logw[i:i + 1]), env.plume.take([i]))
-            out[i] = self._infotaxis.act(view, env.pos[i])
+        for i in range(b):
+            out[i] = self._infotaxis.act(row_filter(env, i), env.pos[i])
         return out
 
     def collect(self, params: Optional[Dict[str, np.ndarray]], n_steps: int) -> Dict[str, Any]:
