@@ -1,6 +1,7 @@
 # The Table III ablation at the budget one 2-core machine affords in a session: 4 variants x env1 / env2, one
-# training seed, 1,000 training episodes each (1/60 of Table II's 60,000), on the shipped models' recipe
-# (train-floor.yaml: infotaxis demonstrations, cloning with a floor, a 500-particle training filter). Each model is
+# training seed, 1,000 training episodes each (1/60 of Table II's 60,000), on the layout-2 models' recipe
+# (train-floor.yaml: infotaxis demonstrations, cloning with a floor, a 500-particle training filter; the shipped
+# models since add the look-ahead features, train-lookahead.yaml). Each model is
 # evaluated on the same 1000 scenarios (seed 0, those of the README's baseline rows) with the 2000-particle filter.
 #   ray start --head --num-cpus 2 ...        # a local cluster: two trials at a time, one CPU each
 #   fieldste sweep table3-small --ray auto   # run (or resume); the table lands in runs/sweeps/table3-small/summary.md

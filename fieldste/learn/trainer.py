@@ -266,6 +266,7 @@ class Trainer:
             head = json.loads(p.read_text()) if p.is_file() else {}
             head.setdefault("resumes", []).append({"utc": now, "episodes": int(self.c["episodes"]),
                                                    "episodes_target": self.episodes_target,
+                                                   "commit": git_commit(Path(__file__).resolve().parent),
                                                    **({"config_changes": self.config_changes}
                                                       if self.config_changes else {})})
             self._truncate_csv(int(self.c["csv_rows"]))

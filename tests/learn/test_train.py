@@ -95,6 +95,7 @@ def test_sigkill_then_resume_finishes_the_run(tmp_path):
     assert _episodes(run) >= 10
     head = json.loads((run / "header.json").read_text())
     assert len(head["resumes"]) == 1 and head["resumes"][0]["episodes"] == before
+    assert head["resumes"][0]["commit"] == head["commit"]  # each resume names the code it ran (one checkout here)
     eps = [int(r.split(",")[0]) for r in (run / "metrics.csv").read_text().splitlines()[1:]]
     assert eps == sorted(eps) and len(set(eps)) == len(eps)  # rows after the checkpoint were not duplicated
 
