@@ -8,7 +8,7 @@ source and the distance travelled, and leaves a run folder: ``mission.jsonl`` (t
 on ptys, the FAST-LIO2 pose over Zenoh on 127.0.0.1 (multicast scouting off). That runs in real time, so the
 hil demo is shortened (:data:`HIL_OVERRIDES`): settle and recovery cut to seconds, an SCD30 tau63 of 0.5 s (at
 its 2 s interval), faster motion, at most ``HIL_MAX_STEPS`` moves, and (without ``--seed``/``--config``) seed
-:data:`HIL_DEFAULT_SEED`, a scenario the shipped lab model solves in about 14 steps; it says so in its output.
+:data:`HIL_DEFAULT_SEED`, a scenario the shipped lab model solves in about 7 steps; it says so in its output.
 The hil run is real-time and its noise draws depend on timing, so its trajectory is not reproducible step for step.
 """
 
@@ -44,7 +44,7 @@ from mission.telemetry import TELEMETRY_PORT
 DEFAULT_TELEMETRY = f"tcp/127.0.0.1:{TELEMETRY_PORT}"
 SUMMARY_KEYS = ("success", "estimate_xyq", "error_m", "steps", "travel_m", "decision_ms_median")
 HIL_MAX_STEPS = 25
-HIL_DEFAULT_SEED = 50   # without --seed (and --config), --hil takes a scenario solved in ~14 steps (about a minute)
+HIL_DEFAULT_SEED = 50   # without --seed (and --config), --hil takes a scenario solved in ~7 steps (under a minute)
 HIL_OVERRIDES: Dict[str, Any] = {
     "max_steps": HIL_MAX_STEPS,
     "sampling": {"settle_s": 8.0, "recovery_s": 0.5, "read_timeout_s": 5.0},
