@@ -44,7 +44,7 @@ def test_the_small_table3_sweep_trains_the_shipped_recipe_once_per_variant_and_e
                                           for e in ("env1", "env2")]
     assert sw.config.episodes == 1000 and sw.config.evaluate.episodes == 1000 and sw.config.evaluate.seed == 0
     floor = to_dict(load_train_config(str(TRAIN_CONFIG_DIR / "train-floor.yaml")))
-    assert all(t.train_config == floor for t in sw.trials)  # the layout-2 recipe the table ran, nothing changed per variant
+    assert all(t.train_config == floor for t in sw.trials)  # the layout-2 recipe, same for all
 
 
 def test_check_lists_the_trials_and_running_needs_ray(tmp_path, capsys):
