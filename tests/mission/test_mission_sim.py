@@ -25,6 +25,12 @@ def cfg_for(seed: int = 0, **changes: Any) -> MissionConfig:
     return override(default_mission_config(), {"seed": seed, **changes})
 
 
+def fault_cfg(**changes: Any) -> MissionConfig:
+    """The failsafe tests' mission: scenario 11 under infotaxis, so that retraining the shipped (default) model
+    cannot move the reads and turns these tests time their faults against."""
+    return cfg_for(11, policy="infotaxis", **changes)
+
+
 def run_sim(tmp_path: Path, cfg: MissionConfig, policy=None, at_step: Optional[Dict[int, Callable]] = None,
             setup: Optional[Callable] = None):
     """Run one simulated mission; ``at_step[k](rig, runner)`` is called when the k-th heading is decided."""
@@ -155,7 +161,7 @@ def test_sensor_errors_hold_the_mission_which_recovers_when_readings_return(tmp_
         rig.gas.faults.nan = True
         clear_at(rig, rig.clock.now() + 12.0, lambda: setattr(rig.gas.faults, "nan", False))
 
-    result, runner, log = run_sim(tmp_path, cfg_for(11, max_steps=60), at_step={3: inject})
+    result, runner, log = run_sim(tmp_path, fault_cfg(max_steps=60), at_step={3: inject})
     ev = failsafe_events(log)
     assert ("sensor_errors", "WARN") in ev and ("sensor_errors", "HOLD") in ev
     assert ev.index(("sensor_errors", "NONE")) > ev.index(("sensor_errors", "HOLD"))
@@ -172,7 +178,7 @@ def test_sensor_errors_that_persist_stop_the_mission_safely(tmp_path):
     def inject(rig, runner):
         rig.gas.faults.error = True
 
-    result, runner, log = run_sim(tmp_path, cfg_for(11, max_steps=60), at_step={2: inject})
+    result, runner, log = run_sim(tmp_path, fault_cfg(max_steps=60), at_step={2: inject})
     assert (result.reason, result.detail) == ("failsafe", "sensor_errors")
     assert len(log.of("sensor_error")) == 10
     assert result.steps == 2 and len(log.of("measurement")) == 2          # the 3rd reading never came
@@ -187,7 +193,7 @@ def test_a_stale_pose_holds_the_mission_until_it_is_fresh_again(tmp_path):
         clear_at(rig, rig.clock.now() + 8.0, stale)
         clear_at(rig, rig.clock.now() + 14.0, lambda: setattr(rig.pose.faults, "stale", False))   # 6 s < lost
 
-    result, runner, log = run_sim(tmp_path, cfg_for(11, max_steps=60), at_step={4: inject})
+    result, runner, log = run_sim(tmp_path, fault_cfg(max_steps=60), at_step={4: inject})
     ev = failsafe_events(log)
     assert ("pose_stale", "HOLD") in ev and ("pose_stale", "NONE") in ev
     holds = [r for r in log.of("phase") if r["phase"] == "HOLD"]
@@ -202,7 +208,7 @@ def test_a_base_estop_ends_the_mission_for_good(tmp_path):
         rig.base.estop(True)
         clear_at(rig, rig.clock.now() + 5.0, lambda: rig.base.estop(False))   # released: stays over
 
-    result, runner, log = run_sim(tmp_path, cfg_for(11, max_steps=60), at_step={3: inject})
+    result, runner, log = run_sim(tmp_path, fault_cfg(max_steps=60), at_step={3: inject})
     assert (result.reason, result.detail) == ("estop", "estop")
     assert ("estop", "ESTOP") in failsafe_events(log)
     assert log.of("move")[-1]["reason"] == "estop"
@@ -217,7 +223,7 @@ def test_a_motor_fault_stops_and_a_battery_warning_only_warns(tmp_path):
     def motor(rig, runner):
         rig.base.set_fault("battery_warning", "motor_3")
 
-    result, _, log = run_sim(tmp_path, cfg_for(11, max_steps=60), at_step={2: warn, 5: motor})
+    result, _, log = run_sim(tmp_path, fault_cfg(max_steps=60), at_step={2: warn, 5: motor})
     ev = failsafe_events(log)
     assert ev[0] == ("base_fault", "WARN") and ("base_fault", "STOP") in ev
     assert (result.reason, result.detail) == ("failsafe", "base_fault")
@@ -232,7 +238,7 @@ def test_operator_pause_holds_resume_continues_abort_ends(tmp_path):
     def abort(rig, runner):
         runner.command("abort")
 
-    result, _, log = run_sim(tmp_path, cfg_for(11, max_steps=60), at_step={2: pause, 4: abort})
+    result, _, log = run_sim(tmp_path, fault_cfg(max_steps=60), at_step={2: pause, 4: abort})
     assert ("operator_pause", "HOLD") in failsafe_events(log)
     assert [c["command"] for c in log.of("command")] == ["pause", "resume", "abort"]
     assert result.reason == "abort" and result.steps == 4 and result.success is False
@@ -248,7 +254,7 @@ def test_a_lost_zenoh_session_holds(tmp_path):
     def setup(rig):
         rig.session_alive = lambda: alive[0]
 
-    result, _, log = run_sim(tmp_path, cfg_for(11, max_steps=60), at_step={2: drop}, setup=setup)
+    result, _, log = run_sim(tmp_path, fault_cfg(max_steps=60), at_step={2: drop}, setup=setup)
     assert ("session_lost", "HOLD") in failsafe_events(log) and ("session_lost", "NONE") in failsafe_events(log)
     assert result.reason == "converged"
 
@@ -405,7 +411,7 @@ def test_a_relocalisation_offset_during_a_move_holds_then_stops_inside_the_area(
             rig.pose.faults.jump_x_m, rig.pose.faults.jump_y_m = dx, dy
         clear_at(rig, rig.clock.now() + 0.6, shift)
 
-    result, runner, log = run_sim(tmp_path, cfg_for(11, max_steps=60), at_step={4: jump})
+    result, runner, log = run_sim(tmp_path, fault_cfg(max_steps=60), at_step={4: jump})
     ev = failsafe_events(log)
     assert log.of("move")[-1]["reason"] == "failsafe" and log.of("move")[-1]["step"] == 4
     assert box["out"] == 0.0
@@ -426,14 +432,14 @@ def test_a_pose_glitch_that_goes_away_holds_and_the_mission_goes_on(tmp_path):
         clear_at(rig, rig.clock.now() + 0.6, shift)
         clear_at(rig, rig.clock.now() + 2.0, lambda: setattr(rig.pose.faults, "jump_x_m", 0.0))
 
-    result, _, log = run_sim(tmp_path, cfg_for(11, max_steps=60), at_step={4: glitch})
+    result, _, log = run_sim(tmp_path, fault_cfg(max_steps=60), at_step={4: glitch})
     ev = failsafe_events(log)
     assert ("pose_jump", "HOLD") in ev and ("pose_jump", "NONE") in ev and ("pose_jump", "STOP") not in ev
     assert result.reason == "converged" and result.success
 
 
 def test_abort_reaches_a_running_move_within_one_control_tick(tmp_path):
-    cfg = cfg_for(11, max_steps=60, motion={"max_linear_mps": 0.05})
+    cfg = fault_cfg(max_steps=60, motion={"max_linear_mps": 0.05})
 
     def abort(rig, runner):
         clear_at(rig, rig.clock.now() + 2.0, lambda: runner.command("abort"))
@@ -466,7 +472,7 @@ def test_a_second_pose_publisher_stops_the_mission(tmp_path):
     def spoof(rig, runner):
         clear_at(rig, rig.clock.now() + 0.5, lambda: setattr(rig.pose.faults, "foreign_publisher", True))
 
-    result, _, log = run_sim(tmp_path, cfg_for(11, max_steps=60), at_step={3: spoof})
+    result, _, log = run_sim(tmp_path, fault_cfg(max_steps=60), at_step={3: spoof})
     assert (result.reason, result.detail) == ("failsafe", "pose_source")
     assert log.of("move")[-1]["reason"] == "failsafe" and result.steps == 3
     rec = [r for r in log.of("failsafe") if r["name"] == "pose_source"][0]
