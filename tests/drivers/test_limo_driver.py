@@ -493,9 +493,10 @@ def test_device_stop_refuses_motion_disarms_and_requires_rearm_after_clearing(ba
     assert wait_until(reported, 0.5)
     assert not base.status().armed
     assert base.status().estop == (knob == "estop")
-    zeros = [f for _, f in emu.received(p.ID_MOTION_COMMAND, since_s=t_fault)
-             if p.decode_motion_command(f.data) == p.MotionCommand(0.0, 0.0, 0.0, 0.0)]
-    assert zeros, "no zero command was sent when the device reported the stop"
+    def zeros():  # the zero frame goes out as the stop is seen; the emulator reads it off the pty a moment later
+        return [f for _, f in emu.received(p.ID_MOTION_COMMAND, since_s=t_fault)
+                if p.decode_motion_command(f.data) == p.MotionCommand(0.0, 0.0, 0.0, 0.0)]
+    assert wait_until(lambda: bool(zeros()), 0.5), "no zero command was sent when the device reported the stop"
     with pytest.raises(DeviceReportedError, match=needle):
         base.command_velocity(0.3, 0.0)
     with pytest.raises(DeviceReportedError, match=needle):
