@@ -99,6 +99,22 @@ def predictive_entropy_from_probs(p: np.ndarray, logw: np.ndarray) -> np.ndarray
     return -_xlogx(pb).sum(axis=-1)
 
 
+def variance_reduction_from_probs(p: np.ndarray, logw: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """Expected reduction of the position variance tr Cov_xy (the quantity the stop rule thresholds) by the next
+    binned reading, from ``p (B, C, Np, M)``, ``logw (B, Np)`` and particle positions ``xy (B, Np, 2)``, in m^2.
+
+    With posterior weights w_i P(b|i) / P(b) after bin b, E_b[tr Cov_xy | b] = sum_i w_i |x_i|^2 -
+    sum_b |m_b|^2 / P(b), m_b = sum_i w_i P(b|i) x_i; the reduction is sum_b |m_b|^2 / P(b) - |sum_i w_i x_i|^2
+    (>= 0: the variance a reading is expected to remove)."""
+    w = np.exp(logw)                                                  # (B, Np)
+    pb = (w[:, None, None, :] @ p)[:, :, 0, :]                        # (B, C, M)
+    wx = w[..., None] * xy                                            # (B, Np, 2)
+    m = np.einsum("bcnm,bnk->bcmk", p, wx)                            # (B, C, M, 2)
+    explained = ((m ** 2).sum(axis=-1) / np.maximum(pb, 1e-300)).sum(axis=-1)   # (B, C)
+    mean2 = (wx.sum(axis=1) ** 2).sum(axis=-1)                        # (B,)
+    return np.maximum(explained - mean2[:, None], 0.0)
+
+
 def mutual_information(c: np.ndarray, logw: np.ndarray, sensor: SensorConfig, info: InfoConfig) -> np.ndarray:
     """Eq. 19 at each candidate: ``c (B, C, Np)`` predictions, ``logw (B, Np)`` -> ``(B, C)`` nats."""
     p = bin_probabilities(c, bin_edges(c, logw, sensor, info), sensor)

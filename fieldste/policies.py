@@ -6,6 +6,8 @@ baselines here and for learned policies (which compute their observation from th
 - Infotaxis [2]: the candidate heading whose next position has the highest mutual information (eq. 19).
 - Entrotaxis [4]: the same with the entropy of the predictive measurement distribution; all candidates of one
   decision share the bin edges, so their entropies are comparable.
+- Vartaxis (fieldste's): the candidate whose next reading is expected to remove the most position variance
+  tr Cov_xy, the quantity the stop rule thresholds (docs/conventions.md, "Vartaxis").
 Candidates that would leave the area are excluded; ties go to the first candidate (heading 0, then
 counter-clockwise).
 """
@@ -25,6 +27,7 @@ from fieldste.information import (
     mutual_information_from_probs,
     predictive_entropy_from_probs,
     subsample,
+    variance_reduction_from_probs,
 )
 
 
@@ -44,18 +47,23 @@ def candidate_headings(n: int) -> np.ndarray:
     return 2.0 * np.pi * np.arange(n) / n
 
 
+SCORE_NAMES = {"mi": "infotaxis", "entropy": "entrotaxis", "variance": "vartaxis"}
+"""Score of :class:`InformationPolicy` -> the policy's name: eq. 19's mutual information (infotaxis), the predictive
+entropy (entrotaxis), the expected reduction of the position variance that the stop rule thresholds (vartaxis)."""
+
+
 class InformationPolicy:
     """Greedy one-step information search over ``n_headings`` candidate headings."""
 
     def __init__(self, cfg: EnvConfig, score: str = "mi", n_headings: int = 8, name: Optional[str] = None):
-        if score not in ("mi", "entropy"):
-            raise ValueError(f"score must be 'mi' or 'entropy', got {score!r}")
+        if score not in SCORE_NAMES:
+            raise ValueError(f"score must be one of {sorted(SCORE_NAMES)}, got {score!r}")
         if n_headings < 1:
             raise ValueError(f"n_headings must be >= 1, got {n_headings}")
         self.cfg = cfg
         self.score = score
         self.headings = candidate_headings(n_headings)
-        self.name = name or ("infotaxis" if score == "mi" else "entrotaxis")
+        self.name = name or SCORE_NAMES[score]
         self.last_scores: Optional[np.ndarray] = None
 
     def reset(self) -> None:
@@ -73,6 +81,8 @@ class InformationPolicy:
         p = bin_probabilities(c, bin_edges(c, logw, self.cfg.sensor, self.cfg.info), self.cfg.sensor)
         if self.score == "mi":
             s = mutual_information_from_probs(p, logw)[0]
+        elif self.score == "variance":
+            s = variance_reduction_from_probs(p, logw, theta[..., :2])[0]
         else:
             s = predictive_entropy_from_probs(p, logw)[0]
         out[ok] = s
@@ -98,6 +108,7 @@ def _onnx(cfg: EnvConfig, **kwargs) -> Policy:
 POLICIES: Dict[str, PolicyFactory] = {
     "infotaxis": lambda cfg, **kw: InformationPolicy(cfg, "mi", **kw),
     "entrotaxis": lambda cfg, **kw: InformationPolicy(cfg, "entropy", **kw),
+    "vartaxis": lambda cfg, **kw: InformationPolicy(cfg, "variance", **kw),
     "onnx": _onnx,
 }
 

@@ -103,7 +103,7 @@ class Collector:
         self.obs, _ = self.env.reset()
         self.env_steps = 0
         self.returns = np.zeros(cfg.envs)
-        self._infotaxis = None
+        self._teacher = None
 
     def _warmup_headings(self) -> np.ndarray:
         b = self.cfg.envs
@@ -111,11 +111,11 @@ class Collector:
             return self.rng.uniform(-np.pi, np.pi, b)
         from fieldste.policies import make_policy
         env = self.env
-        if self._infotaxis is None:
-            self._infotaxis = make_policy("infotaxis", env.cfg)
+        if self._teacher is None:
+            self._teacher = make_policy(self.cfg.warmup_policy, env.cfg)
         out = np.zeros(b)
         for i in range(b):
-            out[i] = self._infotaxis.act(row_filter(env, i), env.pos[i])
+            out[i] = self._teacher.act(row_filter(env, i), env.pos[i])
         return out
 
     def collect(self, params: Optional[Dict[str, np.ndarray]], n_steps: int) -> Dict[str, Any]:
@@ -130,7 +130,7 @@ class Collector:
                 h = self._warmup_headings()
                 act = heading_actions(h, kind, self.rng)
                 warm += b
-                demo_l.append(np.full(b, self.cfg.warmup_policy == "infotaxis"))
+                demo_l.append(np.full(b, self.cfg.warmup_policy != "random"))
             else:
                 act = sample_actions(params, self.obs, self.rng)
                 h = action_headings(act)

@@ -62,11 +62,12 @@ class TrainConfig:
                                         doc="gradient updates per env-step (one scenario step); 0.125 = 1 per 8")
     warmup_steps: int = rng_field(5000, lo=0, hi=100_000_000, doc="env-steps of the warm-up policy before the "
                                   "actor acts and before learning starts")
-    warmup_policy: str = field(default="random", metadata={"choices": ("random", "infotaxis"),
-                                                           "doc": "behaviour policy of the warm-up steps"})
+    warmup_policy: str = field(default="random", metadata={"choices": ("random", "infotaxis", "vartaxis"),
+                                                           "doc": "behaviour policy of the warm-up steps (random, "
+                                                           "or an information policy whose steps are demonstrations)"})
     bc_weight: float = rng_field(0.0, lo=0.0, hi=1e6,
-                                 doc="weight of a behaviour-cloning term on the warm-up (infotaxis) demonstrations in "
-                                 "the actor loss, decaying linearly to 0 over bc_updates; 0 = pure SAC")
+                                 doc="weight of a behaviour-cloning term on the warm-up (infotaxis or vartaxis) "
+                                 "demonstrations in the actor loss, decaying linearly over bc_updates; 0 = pure SAC")
     bc_updates: int = rng_field(0, lo=0, hi=100_000_000, doc="updates over which bc_weight decays to 0")
     bc_floor: float = rng_field(0.0, lo=0.0, hi=1e6, doc="the cloning weight never decays below this (0 = down "
                                 "to pure SAC); at most bc_weight")
@@ -88,9 +89,9 @@ class TrainConfig:
     progress_seconds: float = rng_field(10.0, lo=0.0, hi=1e6, doc="period of the progress line")
 
     def validate(self, path: str) -> None:
-        if self.bc_weight > 0 and self.warmup_policy != "infotaxis":
+        if self.bc_weight > 0 and self.warmup_policy == "random":
             raise ConfigError(f"{path + '.' if path else ''}bc_weight: behaviour cloning needs demonstrations "
-                              f"(warmup_policy: infotaxis), got warmup_policy {self.warmup_policy!r}")
+                              f"(warmup_policy: infotaxis or vartaxis), got warmup_policy {self.warmup_policy!r}")
         if self.bc_floor > self.bc_weight:
             raise ConfigError(f"{path + '.' if path else ''}bc_floor: {self.bc_floor} is above bc_weight "
                               f"{self.bc_weight} (the weight decays from bc_weight down to bc_floor)")

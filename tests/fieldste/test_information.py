@@ -13,6 +13,7 @@ from fieldste.information import (
     mutual_information_from_probs,
     predictive_entropy,
     subsample,
+    variance_reduction_from_probs,
 )
 
 CFG = load_env_config("env1")
@@ -60,6 +61,36 @@ def test_mi_equals_prior_entropy_minus_expected_posterior_entropy():
     h_post = -(post * np.log(np.maximum(post, 1e-300))).sum(axis=0)
     expected = h - (pb * h_post).sum()
     assert mutual_information_from_probs(p[None, None], logw)[0, 0] == pytest.approx(expected, abs=1e-9)
+
+
+def test_variance_reduction_equals_prior_minus_expected_posterior_position_variance():
+    rng = np.random.default_rng(5)
+    c, logw = _belief(rng, b=1, c=1, n=300)
+    xy = rng.uniform(0, 10, (1, 300, 2))
+    p = bin_probabilities(c, bin_edges(c, logw, CFG.sensor, CFG.info), CFG.sensor)[0, 0]  # (N, M)
+    w = np.exp(logw[0])
+
+    def tr_cov(wts):
+        mean = wts @ xy[0]
+        return float(wts @ ((xy[0] - mean) ** 2).sum(axis=1))
+
+    pb = w @ p
+    expected_post = sum(pb[b] * tr_cov(w * p[:, b] / pb[b]) for b in range(p.shape[1]))
+    got = variance_reduction_from_probs(p[None, None], logw, xy)[0, 0]
+    assert got == pytest.approx(tr_cov(w) - expected_post, abs=1e-9)
+    assert got > 0
+
+
+def test_variance_reduction_vanishes_where_a_reading_cannot_tell_positions_apart():
+    rng = np.random.default_rng(6)
+    _, logw = _belief(rng, b=1, c=1, n=200)
+    xy = rng.uniform(0, 10, (1, 200, 2))
+    c = np.full((1, 1, 200), 3.0)   # every particle predicts the same reading
+    p = bin_probabilities(c, bin_edges(c, logw, CFG.sensor, CFG.info), CFG.sensor)
+    assert variance_reduction_from_probs(p, logw, xy)[0, 0] == pytest.approx(0.0, abs=1e-9)
+    split = np.where(xy[0, :, 0] < 5, 0.0, 20.0)[None, None]   # the reading tells west from east
+    p = bin_probabilities(split, bin_edges(split, logw, CFG.sensor, CFG.info), CFG.sensor)
+    assert variance_reduction_from_probs(p, logw, xy)[0, 0] > 1.0
 
 
 def test_a_candidate_that_separates_hypotheses_is_more_informative():

@@ -238,3 +238,21 @@ def test_a_wrapped_actor_with_a_vanishing_mean_keeps_its_direction():
         actor.mean.bias.copy_(torch.tensor([1e-13, 0.0]))
         out = actor(torch.zeros(1, 3))
     assert float(out[0, 0]) > 0.0 and float(out[0, 1]) == 0.0
+
+
+@pytest.mark.parametrize("teacher", ["infotaxis", "vartaxis"])
+def test_the_warm_up_steps_are_the_teachers_demonstrations(teacher):
+    """``warmup_policy: infotaxis | vartaxis``: the warm-up headings are that policy's choices on each row's belief,
+    and the transitions are flagged as demonstrations (the behaviour-cloning term reads only those)."""
+    from fieldste.learn.collector import Collector, row_filter, training_env_config
+    from fieldste.learn.config import TrainConfig
+    from fieldste.policies import make_policy
+    cfg = TrainConfig(action="wrapped", warmup_steps=1000, warmup_policy=teacher, envs=3)
+    col = Collector(training_env_config("lab", 200), cfg, "cig-sac", 0)
+    ref = make_policy(teacher, col.env.cfg)
+    expected = np.array([ref.act(row_filter(col.env, i), col.env.pos[i]) for i in range(3)])
+    out = col.collect(None, 1)
+    assert np.allclose(action_headings(out["action"]), np.angle(np.exp(1j * expected)), atol=1e-6)
+    assert out["demo"].all()
+    random = Collector(training_env_config("lab", 200), TrainConfig(warmup_steps=1000, envs=3), "cig-sac", 0)
+    assert not random.collect(None, 1)["demo"].any()
