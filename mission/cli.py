@@ -84,7 +84,7 @@ def _ray_arg(p: argparse.ArgumentParser, help_text: str) -> None:
 
 def _evaluate_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--env", default="env1", help=f"one of {list(ENV_NAMES)} or a YAML config path")
-    p.add_argument("--policy", default="infotaxis", help="infotaxis, entrotaxis, or onnx:PATH")
+    p.add_argument("--policy", default="infotaxis", help="infotaxis, entrotaxis, vartaxis, or onnx:PATH")
     p.add_argument("--episodes", type=int, default=None,
                    help="episodes (default: 100 drawn from --seed; with --scenarios, the whole file; fewer runs "
                         "its first lines, more than it holds is an error)")

@@ -1,7 +1,7 @@
 """The mission configuration: frozen dataclasses loaded with :func:`fieldste.config.from_dict` (strict: unknown
 keys, wrong types and out-of-range values name the key path).
 
-``policy`` may be written as a name (``infotaxis``, ``entrotaxis``), as ``{onnx: models/policy.onnx}``, or in the
+``policy`` may be written as a name (``infotaxis``, ``entrotaxis``, ``vartaxis``), as ``{onnx: models/policy.onnx}``, or in the
 full form ``{name: onnx, model_path: ..., n_headings: 8}``; :func:`mission_config_from_dict` normalises it.
 The embedded default (``mission/default_config.yaml``) is the lab set-up on simulated drivers and a simulated
 clock; :func:`load_mission_config` reads a file, :func:`default_mission_config` the default.
@@ -36,7 +36,7 @@ def worst_decision_ms(n_readings: int, cpu_factor: float = 1.0) -> float:
     """The bound on one decision's time after ``n_readings`` readings, on a CPU ``cpu_factor`` x slower."""
     a, b = DECISION_WORST_MS
     return (a + b * n_readings) * cpu_factor
-POLICY_NAMES = ("infotaxis", "entrotaxis", "onnx")
+POLICY_NAMES = ("infotaxis", "entrotaxis", "vartaxis", "onnx")
 DRIVER_KINDS = ("sim", "hil", "real")
 
 
@@ -91,7 +91,7 @@ class SamplingConfig:
 class PolicyConfig:
     """Which policy decides the heading (``onnx`` needs ``model_path``)."""
 
-    #: infotaxis, entrotaxis or onnx (a trained policy)
+    #: infotaxis, entrotaxis, vartaxis or onnx (a trained policy)
     name: str = _choice("infotaxis", POLICY_NAMES)
     #: the ONNX model of the onnx policy (relative: to the config file, else the working folder)
     model_path: Optional[str] = None
@@ -375,14 +375,14 @@ def policy_label(name: Optional[str], model_path: Optional[str] = None) -> str:
 
 
 def policy_from_flag(text: str) -> PolicyConfig:
-    """A ``--policy`` value (``infotaxis``, ``entrotaxis`` or ``onnx:PATH``) as the config's policy section."""
+    """A ``--policy`` value (``infotaxis``, ``entrotaxis``, ``vartaxis`` or ``onnx:PATH``) as the config's policy section."""
     if text.startswith("onnx:"):
         path = text[len("onnx:"):]
         if not path:
             raise ConfigError("--policy onnx:PATH: the path is empty")
         return PolicyConfig(name="onnx", model_path=path)
     if text not in POLICY_NAMES or text == "onnx":
-        raise ConfigError(f"--policy: unknown policy {text!r}; use infotaxis, entrotaxis or onnx:PATH")
+        raise ConfigError(f"--policy: unknown policy {text!r}; use infotaxis, entrotaxis, vartaxis or onnx:PATH")
     return PolicyConfig(name=text)
 
 

@@ -154,7 +154,7 @@ def run_demo(hil: bool = False, seed: Optional[int] = None, out: Optional[str] =
              realtime: Optional[float] = None, policy: Optional[str] = None) -> Tuple[MissionResult, Path]:
     """Run the demo mission; returns the result and the run folder. ``telemetry``: a Zenoh endpoint the demo
     listens on and publishes telemetry to (``fieldste monitor --connect`` it); ``realtime``: simulated seconds
-    per wall second (1: real time) for a simulated clock; ``policy``: ``infotaxis``, ``entrotaxis`` or
+    per wall second (1: real time) for a simulated clock; ``policy``: ``infotaxis``, ``entrotaxis``, ``vartaxis`` or
     ``onnx:PATH`` in place of the config's."""
     if max_steps is not None and max_steps < 1:
         raise ConfigError(f"--max-steps must be >= 1, got {max_steps}")
@@ -248,7 +248,7 @@ def add_arguments(p) -> None:
     p.add_argument("--config", default=None, help="mission config YAML (default: the embedded one)")
     p.add_argument("--max-steps", type=int, default=None, help="override the step limit (>= 1)")
     p.add_argument("--policy", default=None, metavar="POLICY",
-                   help="override the config's policy: infotaxis, entrotaxis or onnx:PATH (default: the config's; "
+                   help="override the config's policy: infotaxis, entrotaxis, vartaxis or onnx:PATH (default: the config's; "
                         "the embedded config runs the shipped lab model, models/cig-sac-lab.onnx)")
     p.add_argument("--telemetry", default=None, metavar="ENDPOINT", nargs="?", const=DEFAULT_TELEMETRY,
                    help=f"publish telemetry, listening on ENDPOINT (default {DEFAULT_TELEMETRY}), for "

@@ -41,13 +41,20 @@ def test_the_lab_robot_config_runs_the_shipped_lab_model_from_the_install_prefix
 
 def test_a_policy_flag_names_a_policy_or_an_onnx_model():
     from mission.config import policy_from_flag
-    assert policy_from_flag("infotaxis").name == "infotaxis" and policy_from_flag("entrotaxis").name == "entrotaxis"
+    for name in ("infotaxis", "entrotaxis", "vartaxis"):
+        assert policy_from_flag(name).name == name
     p = policy_from_flag("onnx:models/cig-sac-lab.onnx")
     assert (p.name, p.model_path) == ("onnx", "models/cig-sac-lab.onnx")
     for bad, msg in (("onnx:", "the path is empty"), ("onnx", "unknown policy 'onnx'"),
                      ("ppo", "unknown policy 'ppo'")):
         with pytest.raises(ConfigError, match=msg):
             policy_from_flag(bad)
+
+
+def test_the_mission_knows_every_policy_that_fieldste_registers():
+    from fieldste.policies import POLICIES
+    from mission.config import POLICY_NAMES
+    assert set(POLICY_NAMES) == set(POLICIES)
 
 
 def test_policy_may_be_a_name_an_onnx_mapping_or_the_full_form():
