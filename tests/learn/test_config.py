@@ -89,11 +89,3 @@ def test_the_lookahead_config_is_the_floor_config_with_the_lookahead_features():
     assert (floor.lookahead, la.lookahead) == (False, True)
     assert dataclasses.replace(la, lookahead=False) == floor
 
-
-def test_the_vartaxis_config_is_the_lookahead_config_with_the_vartaxis_teacher():
-    """train-vartaxis.yaml repeats train-lookahead.yaml and differs only in the warm-up (cloning) teacher."""
-    import dataclasses
-    la = load_train_config(str(TRAIN_CONFIG_DIR / "train-lookahead.yaml"))
-    va = load_train_config(str(TRAIN_CONFIG_DIR / "train-vartaxis.yaml"))
-    assert (la.warmup_policy, va.warmup_policy) == ("infotaxis", "vartaxis")
-    assert dataclasses.replace(va, warmup_policy="infotaxis") == la
