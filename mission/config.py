@@ -1,8 +1,9 @@
 """The mission configuration: frozen dataclasses loaded with :func:`fieldste.config.from_dict` (strict: unknown
 keys, wrong types and out-of-range values name the key path).
 
-``policy`` may be written as a name (``infotaxis``, ``entrotaxis``, ``vartaxis``), as ``{onnx: models/policy.onnx}``, or in the
-full form ``{name: onnx, model_path: ..., n_headings: 8}``; :func:`mission_config_from_dict` normalises it.
+``policy`` may be written as a name (``infotaxis``, ``entrotaxis``, ``vartaxis``), as
+``{onnx: models/policy.onnx}``, or in the full form ``{name: onnx, model_path: ..., n_headings: 8}``;
+:func:`mission_config_from_dict` normalises it.
 The embedded default (``mission/default_config.yaml``) is the lab set-up on simulated drivers and a simulated
 clock; :func:`load_mission_config` reads a file, :func:`default_mission_config` the default.
 """
@@ -375,7 +376,8 @@ def policy_label(name: Optional[str], model_path: Optional[str] = None) -> str:
 
 
 def policy_from_flag(text: str) -> PolicyConfig:
-    """A ``--policy`` value (``infotaxis``, ``entrotaxis``, ``vartaxis`` or ``onnx:PATH``) as the config's policy section."""
+    """A ``--policy`` value (``infotaxis``, ``entrotaxis``, ``vartaxis`` or ``onnx:PATH``) as the config's policy
+    section."""
     if text.startswith("onnx:"):
         path = text[len("onnx:"):]
         if not path:

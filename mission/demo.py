@@ -248,8 +248,9 @@ def add_arguments(p) -> None:
     p.add_argument("--config", default=None, help="mission config YAML (default: the embedded one)")
     p.add_argument("--max-steps", type=int, default=None, help="override the step limit (>= 1)")
     p.add_argument("--policy", default=None, metavar="POLICY",
-                   help="override the config's policy: infotaxis, entrotaxis, vartaxis or onnx:PATH (default: the config's; "
-                        "the embedded config runs the shipped lab model, models/cig-sac-lab.onnx)")
+                   help="override the config's policy: infotaxis, entrotaxis, vartaxis or onnx:PATH "
+                        "(default: the config's; the embedded config runs the shipped lab model, "
+                        "models/cig-sac-lab.onnx)")
     p.add_argument("--telemetry", default=None, metavar="ENDPOINT", nargs="?", const=DEFAULT_TELEMETRY,
                    help=f"publish telemetry, listening on ENDPOINT (default {DEFAULT_TELEMETRY}), for "
                         f"`fieldste monitor`; use with --realtime")
