@@ -393,6 +393,8 @@ command("train", "train a CIG-SAC policy (or an ablation variant); --resume cont
 def _export_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("checkpoint", help="a training checkpoint (runs/train/NAME/checkpoint.pt)")
     p.add_argument("--out", required=True, help="the ONNX file to write (models/NAME.onnx)")
+    p.add_argument("--actor", choices=("actor", "average"), default="actor",
+                   help="the trained actor (default), or the Polyak-averaged copy a run with actor_average > 0 keeps")
 
 
 def _export_run(args: argparse.Namespace) -> int:
@@ -404,7 +406,7 @@ def _export_run(args: argparse.Namespace) -> int:
         return 2
     from fieldste.onnx_policy import PolicyModelError
     try:
-        meta = export_onnx(args.checkpoint, args.out)
+        meta = export_onnx(args.checkpoint, args.out, args.actor)
     except (CheckpointError, PolicyModelError) as exc:
         print(f"fieldste export: error: {exc}", file=sys.stderr)
         return 2

@@ -79,6 +79,9 @@ class TrainConfig:
                                                                 "rotation / reflection of the area (the search's "
                                                                 "symmetries): 8 (square) or 4 transitions per one "
                                                                 "collected"})
+    actor_average: float = rng_field(0.0, lo=0.0, hi=1.0, doc="Polyak rate of an averaged copy of the actor kept "
+                                     "beside it (theta_avg <- rate theta + (1 - rate) theta_avg after each update; "
+                                     "it never acts or trains); fieldste export --actor average writes it; 0 = none")
     n_particles: int = rng_field(2000, lo=10, hi=1_000_000, doc="particle count of the training env's filter")
     lookahead: bool = field(default=False, metadata={"doc": "observe the look-ahead features too (feature layout "
                                                          "3: the belief's one-step prediction along 8 headings)"})

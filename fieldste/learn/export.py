@@ -1,7 +1,8 @@
 """ONNX export of a trained actor: the deterministic policy scale * tanh(mean(s)) to the contract of
 ``fieldste/onnx_policy.py`` (input ``obs`` float32 [N, F]; output ``direction`` [N, 2], heading = atan2(y, x), or
 ``heading`` [N, 1]), with metadata ``fieldste.feature_layout``, ``fieldste.env``, ``fieldste.variant``,
-``fieldste.action`` and ``fieldste.obs_size``. The written file is checked by building an :class:`OnnxPolicy`.
+``fieldste.action``, ``fieldste.obs_size`` and ``fieldste.actor`` (``actor``, or ``average``: the Polyak-averaged
+copy a run keeps with ``actor_average`` > 0). The written file is checked by building an :class:`OnnxPolicy`.
 """
 
 from __future__ import annotations
@@ -22,29 +23,40 @@ from fieldste.learn.config import TrainConfig
 from fieldste.learn.nets import Actor
 
 OUTPUT_NAMES = {2: "direction", 1: "heading"}
+ACTORS = {"actor": "actor", "average": "actor_avg"}
+"""``--actor`` choices and the checkpoint network each one names."""
 
 
-def actor_from_checkpoint(path: str | Path):
-    """(actor in eval mode, checkpoint dict) from a training checkpoint; :class:`CheckpointError` names the file
-    when it is missing, corrupt, or its actor does not fit its recorded sizes."""
+def actor_from_checkpoint(path: str | Path, which: str = "actor"):
+    """(actor in eval mode, checkpoint dict) from a training checkpoint: the trained actor, or with ``which =
+    "average"`` its Polyak-averaged copy; :class:`CheckpointError` names the file when it is missing, corrupt, has
+    no averaged actor, or its actor does not fit its recorded sizes."""
+    if which not in ACTORS:
+        raise ValueError(f"which: {which!r} is not one of {sorted(ACTORS)}")
     st = checkpoint.load(path, ("train_config", "env_config", "agent", "obs_size", "variant"))
     try:
         cfg = from_dict(TrainConfig, st["train_config"])
         actor = Actor(int(st["obs_size"]), cfg.action, cfg.hidden1, cfg.hidden2)
-        actor.load_state_dict(st["agent"]["modules"]["actor"])
+        mods = st["agent"]["modules"]
+        if ACTORS[which] not in mods:
+            raise CheckpointError(f"{path}: no averaged actor in this checkpoint (its run had actor_average "
+                                  f"{cfg.actor_average}); export --actor actor, or train with actor_average > 0")
+        actor.load_state_dict(mods[ACTORS[which]])
     except (ConfigError, RuntimeError, KeyError, TypeError) as exc:
         raise CheckpointError(f"{path}: the actor does not fit the checkpoint's sizes: "
                               f"{str(exc).strip().splitlines()[0][:200]}") from None
     return actor.eval(), st
 
 
-def export_onnx(checkpoint_path: str | Path, out: str | Path) -> Dict[str, str]:
-    """Write the ONNX model; returns its metadata. The file appears atomically, after it passed OnnxPolicy."""
+def export_onnx(checkpoint_path: str | Path, out: str | Path, actor: str = "actor") -> Dict[str, str]:
+    """Write the ONNX model of ``actor`` (see :func:`actor_from_checkpoint`); returns its metadata. The file appears
+    atomically, after it passed OnnxPolicy."""
     import onnx
 
     from fieldste.onnx_policy import LAYOUT_KEY, OnnxPolicy
 
-    actor, st = actor_from_checkpoint(checkpoint_path)
+    which = actor
+    actor, st = actor_from_checkpoint(checkpoint_path, which)
     env_cfg = from_dict(EnvConfig, st["env_config"])
     layout_now = feature_layout(env_cfg.features.lookahead)
     if int(st.get("feature_layout", FEATURE_LAYOUT)) != layout_now:
@@ -63,7 +75,8 @@ def export_onnx(checkpoint_path: str | Path, out: str | Path) -> Dict[str, str]:
     meta = {LAYOUT_KEY: str(layout_now), "fieldste.env": str(st["env"]),
             "fieldste.variant": str(st["variant"]), "fieldste.action": OUTPUT_NAMES[n_out],
             "fieldste.obs_size": str(actor.obs_size), "fieldste.seed": str(st.get("seed", "")),
-            "fieldste.episodes": str(st["counters"].get("episodes", "")) if "counters" in st else ""}
+            "fieldste.episodes": str(st["counters"].get("episodes", "")) if "counters" in st else "",
+            "fieldste.actor": which}
     for k, v in meta.items():
         model.metadata_props.add(key=k, value=v)
     onnx.checker.check_model(model)

@@ -8,7 +8,7 @@ One call of :func:`sac_update` on a replay minibatch:
 4. actor loss alpha log pi(a|s) - min_j Q_j(s, a), a ~ pi(.|s) (27), one Adam step;
 5. temperature loss -log alpha (log pi(a|s) + H~) (28, the form of Haarnoja et al. 2018b), one Adam step;
 6. curiosity loss (1 - eps) L_inv + eps L_fwd (18), one Adam step (curiosity variants);
-7. soft update of the target critics with tau.
+7. soft update of the target critics with tau (and of the averaged actor, when ``actor_average`` > 0).
 """
 
 from __future__ import annotations
@@ -68,6 +68,10 @@ class Agent:
         self.q1_target, self.q2_target = copy.deepcopy(self.q1), copy.deepcopy(self.q2)
         for p in list(self.q1_target.parameters()) + list(self.q2_target.parameters()):
             p.requires_grad_(False)
+        self.actor_avg: Optional[Actor] = None
+        if cfg.actor_average > 0:
+            self.actor_avg = copy.deepcopy(self.actor)
+            _set_grad(self.actor_avg, False)
         self.log_alpha = torch.tensor(float(np.log(cfg.init_alpha)), requires_grad=True)
         self.actor_opt = _adam(self.actor.parameters(), cfg.lr)
         self.critic_opt = _adam(list(self.q1.parameters()) + list(self.q2.parameters()), cfg.lr)
@@ -87,6 +91,8 @@ class Agent:
     def modules(self) -> Dict[str, torch.nn.Module]:
         out = {"actor": self.actor, "q1": self.q1, "q2": self.q2, "q1_target": self.q1_target,
                "q2_target": self.q2_target}
+        if self.actor_avg is not None:
+            out["actor_avg"] = self.actor_avg
         if self.curiosity is not None:
             out["curiosity"] = self.curiosity
         return out
@@ -250,6 +256,8 @@ def sac_update(agent: Agent, batch: Batch, demo: Optional[Batch] = None,
 
     soft_update(agent.q1_target, agent.q1, cfg.tau)
     soft_update(agent.q2_target, agent.q2, cfg.tau)
+    if agent.actor_avg is not None:
+        soft_update(agent.actor_avg, agent.actor, cfg.actor_average)
     agent.n_updates += 1
     metrics.update({"train/critic_loss": critic_loss.item(), "train/actor_loss": actor_loss.item(),
                     "train/alpha_loss": alpha_loss.item(), "train/alpha": alpha.item(),

@@ -273,3 +273,41 @@ def test_without_a_cloning_weight_the_demonstrations_are_not_used_and_the_critic
     # the critics are frozen only for the actor step (eq. 27): afterwards every parameter trains again
     assert all(p.requires_grad for q in (agent.q1, agent.q2) for p in q.parameters())
     assert not any(p.requires_grad for q in (agent.q1_target, agent.q2_target) for p in q.parameters())
+
+
+
+def test_the_averaged_actor_follows_the_actor_by_its_polyak_rate_and_changes_no_update():
+    """actor_average = rate: after each update theta_avg <- rate theta + (1 - rate) theta_avg, starting at the
+    initial actor; the actor, critics and temperature after 5 updates are bit for bit those of a run without it."""
+    rate = 0.1
+    plain = Agent(6, TrainConfig(hidden1=16, hidden2=8, batch_size=64), curiosity=True, seed=3)
+    avg = Agent(6, TrainConfig(hidden1=16, hidden2=8, batch_size=64, actor_average=rate), curiosity=True, seed=3)
+    assert plain.actor_avg is None and "actor_avg" not in plain.modules()
+    assert not any(p.requires_grad for p in avg.actor_avg.parameters())
+    expect = {k: v.clone() for k, v in avg.actor.state_dict().items()}
+    for i in range(5):
+        torch.manual_seed(7)
+        sac_update(plain, _batch(64, 6, i, terminated=0.1))
+        torch.manual_seed(7)
+        sac_update(avg, _batch(64, 6, i, terminated=0.1))
+        expect = {k: rate * v + (1 - rate) * expect[k] for k, v in avg.actor.state_dict().items()}
+    for k, v in avg.actor_avg.state_dict().items():
+        assert torch.allclose(v, expect[k], atol=1e-6), k
+    assert not torch.equal(avg.actor_avg.mean.weight, avg.actor.mean.weight)
+    for name in ("actor", "q1", "q2", "q1_target", "q2_target", "curiosity"):
+        a, b = plain.modules()[name].state_dict(), avg.modules()[name].state_dict()
+        assert all(torch.equal(a[k], b[k]) for k in a), name
+    assert torch.equal(plain.log_alpha, avg.log_alpha)
+
+
+def test_a_checkpoint_restores_the_averaged_actor():
+    cfg = TrainConfig(hidden1=16, hidden2=8, batch_size=64, actor_average=0.5)
+    a = Agent(6, cfg, curiosity=False, seed=0)
+    sac_update(a, _batch(64, 6, 0))
+    buf = io.BytesIO()
+    torch.save(a.state_dict(), buf)
+    b = Agent(6, cfg, curiosity=False, seed=1)
+    b.load_state_dict(torch.load(io.BytesIO(buf.getvalue()), weights_only=True))
+    assert torch.equal(a.actor_avg.mean.weight, b.actor_avg.mean.weight)
+    with pytest.raises(ValueError, match="actor_avg"):
+        Agent(6, TrainConfig(hidden1=16, hidden2=8, batch_size=64), curiosity=False).load_state_dict(a.state_dict())

@@ -211,6 +211,38 @@ def test_corrupt_or_wrong_size_checkpoint_gives_a_clear_error(trained, tmp_path)
         assert not (tmp_path / "x.onnx").exists()
 
 
+
+def test_export_writes_the_averaged_actor_of_a_run_that_keeps_one(trained, tmp_path):
+    """--actor average: the Polyak-averaged copy (train config actor_average > 0), exported with parity and tagged
+    fieldste.actor = average; a checkpoint without one refuses --actor average, naming the file."""
+    import dataclasses
+
+    import onnxruntime as ort
+
+    from fieldste.learn.export import actor_from_checkpoint
+    run = tmp_path / "avg"
+    Trainer("lab", "cig-sac", 6, 0, run, dataclasses.replace(load_train_config(SMOKE), actor_average=0.05),
+            log=lambda s: None).run()
+    obs = np.random.default_rng(1).uniform(-1.5, 1.5, (200, ckpt.load(run / "checkpoint.pt")["obs_size"])
+                                           ).astype(np.float32)
+    heads = {}
+    for which in ("average", "actor"):
+        out = _cli("export", str(run / "checkpoint.pt"), "--out", str(tmp_path / f"{which}.onnx"), "--actor", which)
+        assert out.returncode == 0, out.stderr
+        assert json.loads(out.stdout)["fieldste.actor"] == which
+        sess = ort.InferenceSession(str(tmp_path / f"{which}.onnx"), providers=["CPUExecutionProvider"])
+        b = sess.run(None, {"obs": obs})[0]
+        actor, _ = actor_from_checkpoint(run / "checkpoint.pt", which)
+        with torch.no_grad():
+            a = actor(torch.from_numpy(obs)).numpy()
+        d = np.angle(np.exp(1j * (np.arctan2(a[:, 1], a[:, 0]) - np.arctan2(b[:, 1], b[:, 0]))))
+        assert np.abs(d).max() < 1e-5
+        heads[which] = np.arctan2(b[:, 1], b[:, 0])
+    assert np.abs(np.angle(np.exp(1j * (heads["average"] - heads["actor"])))).max() > 1e-3
+    out = _cli("export", str(trained / "checkpoint.pt"), "--out", str(tmp_path / "x.onnx"), "--actor", "average")
+    assert out.returncode == 2 and "no averaged actor" in out.stderr and "checkpoint.pt" in out.stderr, out.stderr
+    assert "Traceback" not in out.stderr and not (tmp_path / "x.onnx").exists()
+
 # ------------------------------------------------------------------------------------------------ no torch
 BLOCK_TORCH = """
 import sys, importlib.abc
