@@ -89,3 +89,12 @@ def test_the_lookahead_config_is_the_floor_config_with_the_lookahead_features():
     assert (floor.lookahead, la.lookahead) == (False, True)
     assert dataclasses.replace(la, lookahead=False) == floor
 
+
+
+def test_the_average_config_is_the_lookahead_config_with_an_averaged_actor():
+    """train-average.yaml repeats train-lookahead.yaml and differs only in ``actor_average`` (5e-5; default 0)."""
+    import dataclasses
+    la = load_train_config(str(TRAIN_CONFIG_DIR / "train-lookahead.yaml"))
+    avg = load_train_config(str(TRAIN_CONFIG_DIR / "train-average.yaml"))
+    assert (la.actor_average, avg.actor_average) == (0.0, 5e-5)
+    assert dataclasses.replace(avg, actor_average=0.0) == la
