@@ -48,14 +48,13 @@ def actor_from_checkpoint(path: str | Path, which: str = "actor"):
     return actor.eval(), st
 
 
-def export_onnx(checkpoint_path: str | Path, out: str | Path, actor: str = "actor") -> Dict[str, str]:
-    """Write the ONNX model of ``actor`` (see :func:`actor_from_checkpoint`); returns its metadata. The file appears
-    atomically, after it passed OnnxPolicy."""
+def export_onnx(checkpoint_path: str | Path, out: str | Path, which: str = "actor") -> Dict[str, str]:
+    """Write the ONNX model of the actor ``which`` names (see :func:`actor_from_checkpoint`); returns its metadata.
+    The file appears atomically, after it passed OnnxPolicy."""
     import onnx
 
     from fieldste.onnx_policy import LAYOUT_KEY, OnnxPolicy
 
-    which = actor
     actor, st = actor_from_checkpoint(checkpoint_path, which)
     env_cfg = from_dict(EnvConfig, st["env_config"])
     layout_now = feature_layout(env_cfg.features.lookahead)

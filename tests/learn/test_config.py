@@ -90,7 +90,6 @@ def test_the_lookahead_config_is_the_floor_config_with_the_lookahead_features():
     assert dataclasses.replace(la, lookahead=False) == floor
 
 
-
 def test_the_average_config_is_the_lookahead_config_with_an_averaged_actor():
     """train-average.yaml repeats train-lookahead.yaml and differs only in ``actor_average`` (5e-5; default 0)."""
     import dataclasses

@@ -275,7 +275,6 @@ def test_without_a_cloning_weight_the_demonstrations_are_not_used_and_the_critic
     assert not any(p.requires_grad for q in (agent.q1_target, agent.q2_target) for p in q.parameters())
 
 
-
 def test_the_averaged_actor_follows_the_actor_by_its_polyak_rate_and_changes_no_update():
     """actor_average = rate: after each update theta_avg <- rate theta + (1 - rate) theta_avg, starting at the
     initial actor; the actor, critics and temperature after 5 updates are bit for bit those of a run without it."""

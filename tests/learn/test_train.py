@@ -211,7 +211,6 @@ def test_corrupt_or_wrong_size_checkpoint_gives_a_clear_error(trained, tmp_path)
         assert not (tmp_path / "x.onnx").exists()
 
 
-
 def test_export_writes_the_averaged_actor_of_a_run_that_keeps_one(trained, tmp_path):
     """--actor average: the Polyak-averaged copy (train config actor_average > 0), exported with parity and tagged
     fieldste.actor = average; a checkpoint without one refuses --actor average, naming the file."""
@@ -219,6 +218,8 @@ def test_export_writes_the_averaged_actor_of_a_run_that_keeps_one(trained, tmp_p
 
     import onnxruntime as ort
 
+    from fieldste.episode import wrap_angle
+    from fieldste.learn.collector import action_headings
     from fieldste.learn.export import actor_from_checkpoint
     run = tmp_path / "avg"
     Trainer("lab", "cig-sac", 6, 0, run, dataclasses.replace(load_train_config(SMOKE), actor_average=0.05),
@@ -235,13 +236,13 @@ def test_export_writes_the_averaged_actor_of_a_run_that_keeps_one(trained, tmp_p
         actor, _ = actor_from_checkpoint(run / "checkpoint.pt", which)
         with torch.no_grad():
             a = actor(torch.from_numpy(obs)).numpy()
-        d = np.angle(np.exp(1j * (np.arctan2(a[:, 1], a[:, 0]) - np.arctan2(b[:, 1], b[:, 0]))))
-        assert np.abs(d).max() < 1e-5
-        heads[which] = np.arctan2(b[:, 1], b[:, 0])
-    assert np.abs(np.angle(np.exp(1j * (heads["average"] - heads["actor"])))).max() > 1e-3
+        heads[which] = action_headings(b)
+        assert np.abs(wrap_angle(action_headings(a) - heads[which])).max() < 1e-5
+    assert np.abs(wrap_angle(heads["average"] - heads["actor"])).max() > 1e-3
     out = _cli("export", str(trained / "checkpoint.pt"), "--out", str(tmp_path / "x.onnx"), "--actor", "average")
     assert out.returncode == 2 and "no averaged actor" in out.stderr and "checkpoint.pt" in out.stderr, out.stderr
     assert "Traceback" not in out.stderr and not (tmp_path / "x.onnx").exists()
+
 
 # ------------------------------------------------------------------------------------------------ no torch
 BLOCK_TORCH = """
