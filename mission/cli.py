@@ -354,6 +354,9 @@ def _train_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", default=None, help="training config YAML (default: Table II defaults)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
     p.add_argument("--max-minutes", type=float, default=None, help="wall-clock budget; ends with a checkpoint")
+    p.add_argument("--init-from", default=None, metavar="CKPT",
+                   help="start a new run from another run's networks (checkpoint.pt or checkpoint-portable.pt): "
+                        "fine-tuning on another env, filter or schedule")
 
 
 def _train_run(args: argparse.Namespace) -> int:
@@ -373,7 +376,7 @@ def _train_run(args: argparse.Namespace) -> int:
         cfg = dataclasses.replace(cfg or load_train_config(None), envs=args.envs)
     try:
         trainer = Trainer(args.env, args.variant, args.episodes, args.seed, args.out, cfg, args.resume,
-                          args.max_minutes, log=lambda line: print(line, flush=True))
+                          args.max_minutes, log=lambda line: print(line, flush=True), init_from=args.init_from)
         result = trainer.run()
     except (TrainError, CheckpointError) as exc:
         print(f"fieldste train: error: {exc}", file=sys.stderr)

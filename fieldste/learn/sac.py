@@ -120,6 +120,25 @@ class Agent:
             self.log_alpha.copy_(state["log_alpha"])
         self.n_updates = int(state["n_updates"])
 
+    def load_weights(self, state: Dict[str, object]) -> None:
+        """Warm start (``fieldste train --init-from``): the networks, log alpha and update count of another run's
+        agent state, with fresh optimisers. The averaged actor starts as the source's, or as its actor when the
+        source kept none; a source average this config does not keep is dropped. ValueError/RuntimeError when
+        the networks do not fit."""
+        src = dict(state["modules"])
+        if self.actor_avg is not None:
+            src.setdefault("actor_avg", src.get("actor"))
+        else:
+            src.pop("actor_avg", None)
+        mods = self.modules()
+        if sorted(src) != sorted(mods):
+            raise ValueError(f"checkpoint networks {sorted(src)} do not match {sorted(mods)}")
+        for k, m in mods.items():
+            m.load_state_dict(src[k])
+        with torch.no_grad():
+            self.log_alpha.copy_(state["log_alpha"])
+        self.n_updates = int(state["n_updates"])
+
     def actor_numpy(self) -> Dict[str, np.ndarray]:
         """The actor's weights as numpy arrays, for the collector process (which runs without torch)."""
         return {k: v.detach().numpy().copy() for k, v in self.actor.state_dict().items()}

@@ -14,6 +14,7 @@ from __future__ import annotations
 import collections
 import csv
 import datetime
+import hashlib
 import json
 import math
 import multiprocessing as mp
@@ -132,7 +133,8 @@ class Trainer:
 
     def __init__(self, env: str, variant: str, episodes: int, seed: int, out: str | Path,
                  cfg: Optional[TrainConfig] = None, resume: bool = False, max_minutes: Optional[float] = None,
-                 log: Callable[[str], None] = print, clock: Callable[[], float] = time.monotonic):
+                 log: Callable[[str], None] = print, clock: Callable[[], float] = time.monotonic,
+                 init_from: Optional[str | Path] = None):
         check_variant(variant)
         if episodes < 1:
             raise ConfigError(f"--episodes must be >= 1, got {episodes}")
@@ -145,6 +147,14 @@ class Trainer:
         self.stop_requested = False
         self._state: Optional[dict] = None
         self.config_changes: Dict[str, list] = {}    # resumed with another schedule: {key: [old, new]}
+        self.init_path = None if init_from is None else Path(init_from)
+        self._init: Optional[dict] = None            # --init-from: the source checkpoint (its agent state)
+        if self.init_path is not None:
+            if resume:
+                raise TrainError("--init-from starts a new run from another run's networks; --resume continues "
+                                 "this one: give one of them")
+            self._init = checkpoint.load(self.init_path, ("agent", "obs_size", "variant", "seed", "env",
+                                                          "counters"))
         if resume:
             if not self.ckpt_path.is_file() and (self.out / PORTABLE).is_file():
                 self.ckpt_path = self.out / PORTABLE    # from another machine: the replay buffer starts empty
@@ -201,6 +211,8 @@ class Trainer:
         self.acc_n: Dict[str, int] = {}
         self._refill = 0
         if st is None:
+            if self._init is not None:
+                self._warm_start()
             return
         if st["replay"] is None:  # portable: no updates until the policy has refilled warmup_steps transitions
             self._refill = min(max(cfg.warmup_steps, cfg.batch_size), cfg.buffer_size)
@@ -224,6 +236,22 @@ class Trainer:
         for k, v in st["window"].items():
             self.window[k].extend(v)
         self.acc, self.acc_n = dict(st["acc"]), dict(st["acc_n"])
+
+    def _warm_start(self) -> None:
+        """--init-from: the source run's networks, log alpha and update count (so a cloning schedule goes on where
+        it was), fresh optimisers, an empty replay buffer that the warm-up policy fills as in any new run."""
+        src, path = self._init, self.init_path
+        if int(src["obs_size"]) != self.obs_size:
+            raise TrainError(f"{path}: the checkpoint's observations have {src['obs_size']} features, this run's "
+                             f"env has {self.obs_size} (feature layout {src.get('feature_layout')!r} vs "
+                             f"{feature_layout(self.env_cfg.features.lookahead)!r})")
+        try:
+            self.agent.load_weights(src["agent"])
+        except (RuntimeError, ValueError, KeyError) as exc:
+            raise TrainError(f"{path}: does not fit this run's networks: {str(exc).splitlines()[0][:200]}"
+                             ) from None
+        self.log(f"{path}: warm start from the {src['variant']} run on {src['env']} (seed {src['seed']}, "
+                 f"{src['counters']['episodes']} episodes, {self.agent.n_updates} updates)")
 
     def _checkpoint(self) -> None:
         self.collector.send("state")
@@ -260,6 +288,14 @@ class Trainer:
                     "episodes": self.episodes_target, "fieldste_version": fieldste.__version__,
                     "commit": git_commit(Path(__file__).resolve().parent), "started_utc": now,
                     "train_config": to_dict(self.cfg), "env_config": to_dict(self.env_cfg), "resumes": []}
+            if self._init is not None:
+                src = self._init
+                with open(self.init_path, "rb") as f:
+                    digest = hashlib.file_digest(f, "sha256").hexdigest()
+                head["init_from"] = {"path": str(self.init_path), "sha256": digest,
+                                     "variant": src["variant"], "env": src["env"], "seed": src["seed"],
+                                     "episodes": int(src["counters"]["episodes"]),
+                                     "updates": int(src["agent"]["n_updates"])}
             with open(self.out / "metrics.csv", "w", newline="") as f:
                 csv.writer(f).writerow(CSV_KEYS)
         else:
@@ -441,8 +477,8 @@ class Trainer:
 
 def train(env: str, variant: str, episodes: int, seed: int, out: str | Path, cfg: Optional[TrainConfig] = None,
           resume: bool = False, max_minutes: Optional[float] = None,
-          log: Callable[[str], None] = print) -> TrainResult:
-    return Trainer(env, variant, episodes, seed, out, cfg, resume, max_minutes, log).run()
+          log: Callable[[str], None] = print, init_from: Optional[str | Path] = None) -> TrainResult:
+    return Trainer(env, variant, episodes, seed, out, cfg, resume, max_minutes, log, init_from=init_from).run()
 
 
 __all__: List[str] = ["Trainer", "TrainResult", "TrainError", "train", "CHECKPOINT", "PORTABLE"]

@@ -97,3 +97,14 @@ def test_the_average_config_is_the_lookahead_config_with_an_averaged_actor():
     avg = load_train_config(str(TRAIN_CONFIG_DIR / "train-average.yaml"))
     assert (la.actor_average, avg.actor_average) == (0.0, 5e-5)
     assert dataclasses.replace(avg, actor_average=0.0) == la
+
+
+def test_the_np2000_fine_tuning_config_is_the_average_config_at_the_evaluation_filter():
+    """train-finetune-np2000.yaml repeats train-average.yaml and differs only in ``n_particles`` (2000, the envs'
+    evaluation filter, instead of 500)."""
+    import dataclasses
+
+    avg = load_train_config(str(TRAIN_CONFIG_DIR / "train-average.yaml"))
+    ft = load_train_config(str(TRAIN_CONFIG_DIR / "train-finetune-np2000.yaml"))
+    assert (avg.n_particles, ft.n_particles) == (500, 2000)
+    assert dataclasses.replace(ft, n_particles=500) == avg

@@ -163,6 +163,69 @@ def test_resume_may_change_a_schedule_and_records_it_but_not_the_method(tmp_path
     assert ckpt.load(tmp_path / "r" / "checkpoint.pt")["train_config"]["log_every_episodes"] == 2
 
 
+def test_init_from_starts_a_new_run_from_another_runs_networks(tmp_path, trained):
+    """--init-from: a new run (its own folder, seed, filter and config) whose networks, log alpha and update count
+    are the source's until its first update; the replay buffer starts empty and the warm-up fills it; header.json
+    names the source (path, sha256, run); a portable source works too."""
+    import dataclasses
+    import hashlib
+
+    cfg = dataclasses.replace(load_train_config(SMOKE), n_particles=100)
+    src = ckpt.load(trained / "checkpoint.pt")
+    # warm-up longer than the run: no update, so the networks at the end are the source's, bit for bit
+    idle = Trainer("lab", "cig-sac", 2, 5, tmp_path / "idle", dataclasses.replace(cfg, warmup_steps=100_000),
+                   log=lambda s: None, init_from=trained / "checkpoint-portable.pt").run()
+    st = ckpt.load(tmp_path / "idle" / "checkpoint.pt")
+    assert idle.updates == 0 and st["agent"]["n_updates"] == src["agent"]["n_updates"]
+    for name in ("actor", "q1", "q2_target", "curiosity"):
+        a, b = st["agent"]["modules"][name], src["agent"]["modules"][name]
+        assert all(torch.equal(a[k], b[k]) for k in a), name
+    assert torch.equal(st["agent"]["log_alpha"], src["agent"]["log_alpha"])
+    assert st["agent"]["optimisers"]["actor"]["state"] == {}  # fresh optimisers
+    assert st["env_config"]["filter"]["n_particles"] == 100 and st["seed"] == 5
+    # through the CLI: it trains on, counting its updates on from the source's
+    out = _cli("train", "--env", "lab", "--variant", "cig-sac", "--episodes", "6", "--seed", "5", "--out",
+               str(tmp_path / "ft"), "--config", SMOKE, "--init-from", str(trained / "checkpoint.pt"))
+    assert out.returncode == 0, out.stderr
+    assert "warm start from the cig-sac run on lab (seed 0" in out.stdout
+    res = json.loads(out.stdout.strip().splitlines()[-1])
+    st = ckpt.load(tmp_path / "ft" / "checkpoint.pt")
+    assert res["updates"] > 0 and st["agent"]["n_updates"] == src["agent"]["n_updates"] + res["updates"]
+    assert int(st["replay"]["size"]) == res["env_steps"]  # nothing of the source's buffer
+    head = json.loads((tmp_path / "ft" / "header.json").read_text())
+    assert head["init_from"] == {"path": str(trained / "checkpoint.pt"),
+                                 "sha256": hashlib.sha256((trained / "checkpoint.pt").read_bytes()).hexdigest(),
+                                 "variant": "cig-sac", "env": "lab", "seed": 0,
+                                 "episodes": src["counters"]["episodes"], "updates": src["agent"]["n_updates"]}
+    # a resume of the fine-tuned run is an ordinary resume
+    again = _cli("train", "--env", "lab", "--variant", "cig-sac", "--episodes", "8", "--seed", "5", "--out",
+                 str(tmp_path / "ft"), "--resume")
+    assert again.returncode == 0 and "warm start" not in again.stdout, again.stderr
+
+
+def test_init_from_refuses_a_source_that_does_not_fit_by_name(tmp_path, trained):
+    import dataclasses
+
+    cfg = load_train_config(SMOKE)
+    source = trained / "checkpoint.pt"
+    with pytest.raises(TrainError, match=r"checkpoint.pt: the checkpoint's observations have 37 features, this "
+                                         r"run's env has 53"):
+        Trainer("lab", "cig-sac", 2, 5, tmp_path / "a", dataclasses.replace(cfg, lookahead=True),
+                log=lambda s: None, init_from=source).run()
+    with pytest.raises(TrainError, match="checkpoint.pt: does not fit this run's networks"):
+        Trainer("lab", "cig-sac", 2, 5, tmp_path / "b", dataclasses.replace(cfg, hidden1=48),
+                log=lambda s: None, init_from=source).run()
+    with pytest.raises(TrainError, match=r"checkpoint.pt: does not fit this run's networks: checkpoint networks"):
+        Trainer("lab", "ig-sac", 2, 5, tmp_path / "c", cfg, log=lambda s: None, init_from=source).run()
+    with pytest.raises(TrainError, match="give one of them"):
+        Trainer("lab", "cig-sac", 2, 0, trained, resume=True, init_from=source)
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a checkpoint")
+    out = _cli("train", "--env", "lab", "--out", str(tmp_path / "d"), "--config", SMOKE, "--init-from", str(bad))
+    assert out.returncode == 2 and f"{bad}: not a readable fieldste checkpoint" in out.stderr
+    assert not (tmp_path / "d").exists()
+
+
 # ------------------------------------------------------------------------------------------------ export
 def test_export_parity_with_onnxruntime_on_1000_observations(trained, tmp_path):
     import onnxruntime as ort
