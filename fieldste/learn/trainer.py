@@ -418,7 +418,12 @@ class Trainer:
     def run(self) -> TrainResult:
         torch.set_num_threads(1)
         self._t0 = self.clock()
-        self._setup()
+        try:
+            self._setup()
+        except BaseException:  # a checkpoint that does not fit: stop the collector process it had started
+            if getattr(self, "collector", None) is not None:
+                self.collector.close()
+            raise
         self._wall0 = float(self.c["wall_s"])
         self._header()
         self._last_metrics: Dict[str, float] = {}

@@ -217,6 +217,8 @@ def test_init_from_refuses_a_source_that_does_not_fit_by_name(tmp_path, trained)
                 log=lambda s: None, init_from=source).run()
     with pytest.raises(TrainError, match=r"checkpoint.pt: does not fit this run's networks: checkpoint networks"):
         Trainer("lab", "ig-sac", 2, 5, tmp_path / "c", cfg, log=lambda s: None, init_from=source).run()
+    import multiprocessing
+    assert not [p for p in multiprocessing.active_children() if p.name == "fieldste-collector"]  # none left behind
     with pytest.raises(TrainError, match="give one of them"):
         Trainer("lab", "cig-sac", 2, 0, trained, resume=True, init_from=source)
     bad = tmp_path / "bad.pt"
