@@ -2,6 +2,7 @@
 # with the training filter at the evaluation's Np = 2000 instead of 500. The shipped models trained on a 4x cheaper
 # 500-particle filter and are evaluated, and run on the robot, with 2000 particles; the beliefs (and so the 53
 # features) of the two filters differ; whether that costs success (the env2 timeouts) is what this recipe tests.
+# Without --init-from it is train-average.yaml (the seed-2 recipe) at Np = 2000, trained from scratch.
 # A warm start from a trained run's networks spends the 4x dearer env-steps on that mismatch only: the update
 # count, and so the cloning weight (at its 0.5 floor after 200,000 updates), goes on from the source run;
 # the optimisers start fresh; the warm-up's infotaxis demonstrations are collected anew at Np = 2000.
