@@ -353,6 +353,62 @@ def paired_episodes(a: Dict, b: Dict) -> Dict:
     return out
 
 
+LOCALISED_STD_M = 1.0   # `compare --failures`: a failure whose final belief std is below this had narrowed its belief
+
+
+def failed_episodes(summaries: Sequence[Dict]) -> List[Dict]:
+    """Every failed episode of every run, beside what the other runs of its environment did on that scenario (the
+    runs must be the same episodes: :func:`compare_summaries` checks that first). One row each: the run's policy,
+    env, episode index, failure, steps, final belief std and estimate error, the start-to-source distance, the
+    release rate, ``localised`` (final std below :data:`LOCALISED_STD_M`: the belief had narrowed, onto the source
+    for a search that stalled above the stop threshold, or onto a wrong place; else the search never localised
+    anything, typically never met the plume) and ``others``: each other
+    policy's steps where it succeeded, else its failure."""
+    rows = []
+    for s in summaries:
+        others = [o for o in summaries if o is not s and o["env"] == s["env"]]
+        for e in s["episodes_detail"]:
+            if e["success"]:
+                continue
+            sc, i = e["scenario"], e["index"]
+            theirs = {}
+            for o in others:
+                oe = o["episodes_detail"][i]
+                theirs[o["policy"]] = int(oe["steps"]) if oe["success"] else (oe.get("failure") or "failed")
+            std = e.get("std_xy_m")
+            rows.append({
+                "policy": s["policy"], "env": s["env"], "index": i, "failure": e.get("failure"),
+                "steps": int(e["steps"]), "std_xy_m": std, "error_m": e.get("error_m"),
+                "start_to_source_m": math.dist(sc["source_xy_m"], sc["start_xy_m"]), "q_mg_s": sc["q_mg_s"],
+                "localised": std is not None and std < LOCALISED_STD_M, "others": theirs})
+    return rows
+
+
+def _num2(v: Optional[float]) -> str:
+    return "-" if v is None else f"{v:.2f}"
+
+
+def format_failures(rows: Sequence[Dict]) -> str:
+    """:func:`failed_episodes` as one Markdown table per run, each headed by its count of localised failures."""
+    if not rows:
+        return "no failed episodes"
+    out: List[str] = []
+    runs: Dict[Tuple[str, str], List[Dict]] = {}
+    for r in rows:
+        runs.setdefault((r["env"], r["policy"]), []).append(r)
+    for (env, pol), rs in runs.items():
+        n_loc = sum(r["localised"] for r in rs)
+        out += ["", f"{env}, {pol}: {len(rs)} failed; {n_loc} with the belief narrowed (final std < "
+                    f"{LOCALISED_STD_M:g} m), {len(rs) - n_loc} never narrowed",
+                "| episode | failure | steps | final std (m) | error (m) | start to source (m) | q (mg/s) | others |",
+                "|---|---|---|---|---|---|---|---|"]
+        for r in rs:
+            others = ", ".join(f"{k}: {v}" for k, v in r["others"].items()) or "-"
+            out.append(f"| {r['index']} | {r['failure']} | {r['steps']} | {_num2(r['std_xy_m'])} | "
+                       f"{_num2(r['error_m'])} | {r['start_to_source_m']:.1f} | {r['q_mg_s']:.0f} | {others} |")
+    return "\n".join(out[1:])
+
+
 def _p_value(p: float) -> str:
     return f"{p:.3f}" if p >= 0.001 else f"{p:.1e}"
 

@@ -173,10 +173,13 @@ def _compare_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("results", nargs="+", metavar="RESULT.json", help="`fieldste evaluate --json` files (several "
                    "policies, env1 and/or env2; each environment's runs must be the same episodes)")
     p.add_argument("--json", default=None, metavar="FILE", help="write the table as JSON here (folders created)")
+    p.add_argument("--failures", action="store_true", help="also list every failed episode (final belief std, "
+                   "estimate error, start-to-source distance, what the other policies did there); JSON key "
+                   "'failures'")
 
 
 def _compare_run(args: argparse.Namespace) -> int:
-    from fieldste.evaluate import compare_summaries, format_compare
+    from fieldste.evaluate import compare_summaries, failed_episodes, format_compare, format_failures
     summaries = []
     for f in args.results:
         path = Path(f)
@@ -192,6 +195,9 @@ def _compare_run(args: argparse.Namespace) -> int:
         summaries.append(s)
     table = compare_summaries(summaries)
     print(format_compare(table))
+    if args.failures:
+        table["failures"] = failed_episodes(summaries)
+        print("\n" + format_failures(table["failures"]))
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(table, indent=1) + "\n")
@@ -200,7 +206,8 @@ def _compare_run(args: argparse.Namespace) -> int:
 
 command("compare", "Table IV from several `evaluate --json` results on the same scenarios",
         "fieldste compare results/eval_env1_infotaxis_1000_seed0.json results/eval_env1_entrotaxis_1000_seed0.json "
-        "--json results/table4.json")((_compare_args, _compare_run))
+        "--json results/table4.json\n  fieldste compare results/eval_env2_cig-sac_1000_seed0.json "
+        "results/eval_env2_infotaxis_1000_seed0.json --failures")((_compare_args, _compare_run))
 
 
 # ------------------------------------------------------------------------------------------------ sweep

@@ -98,3 +98,29 @@ def _running(pid: int) -> bool:
             return f.read().rsplit(")", 1)[-1].split()[0] != "Z"
     except (ProcessLookupError, FileNotFoundError):
         return False
+
+
+def test_failed_episodes_lists_each_failure_beside_what_the_other_policies_did_there():
+    """`fieldste compare --failures`: every failed episode with its final belief (narrowed below 1 m or not), the
+    scenario's start-to-source distance and release rate, and the other runs' steps or failure on it."""
+    from fieldste.evaluate import LOCALISED_STD_M, failed_episodes, format_failures
+
+    def ep(i, ok, steps, std, err, failure=None):
+        return {"index": i, "success": ok, "steps": steps, "failure": failure, "std_xy_m": std, "error_m": err,
+                "scenario": {"source_xy_m": [3.0, 4.0], "start_xy_m": [0.0, 0.0], "q_mg_s": 800.0 + i}}
+    a = {"policy": "onnx:m.onnx", "env": "env2", "episodes_detail": [
+        ep(0, True, 40, 0.05, 0.1), ep(1, False, 300, 0.12, 0.1, "timeout"), ep(2, False, 300, 20.0, 15.0, "timeout")]}
+    b = {"policy": "infotaxis", "env": "env2", "episodes_detail": [
+        ep(0, False, 300, 30.0, 9.0, "timeout"), ep(1, True, 95, 0.08, 0.1), ep(2, False, 12, 0.05, 6.0, "wrong")]}
+    rows = failed_episodes([a, b])
+    assert [(r["policy"], r["index"]) for r in rows] == [("onnx:m.onnx", 1), ("onnx:m.onnx", 2), ("infotaxis", 0),
+                                                         ("infotaxis", 2)]
+    stalled, lost = rows[0], rows[1]
+    assert stalled["localised"] and not lost["localised"] and LOCALISED_STD_M == 1.0
+    assert stalled["others"] == {"infotaxis": 95} and lost["others"] == {"infotaxis": "wrong"}
+    assert stalled["start_to_source_m"] == 5.0 and stalled["q_mg_s"] == 801.0
+    assert rows[3]["localised"]                          # a wrong estimate narrows the belief too: onto a wrong place
+    text = format_failures(rows)
+    assert "env2, onnx:m.onnx: 2 failed; 1 with the belief narrowed (final std < 1 m), 1 never narrowed" in text
+    assert "| 1 | timeout | 300 | 0.12 | 0.10 | 5.0 | 801 | infotaxis: 95 |" in text
+    assert format_failures([]) == "no failed episodes"

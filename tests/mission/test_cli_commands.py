@@ -162,7 +162,8 @@ def test_compare_prints_table_iv_for_policies_on_the_same_episodes_and_refuses_d
         files[(pol, seed)] = f
     capsys.readouterr()
     out_json = tmp_path / "t4" / "table4.json"
-    assert main(["compare", str(files[("infotaxis", 0)]), str(files[("entrotaxis", 0)]), "--json", str(out_json)]) == 0
+    assert main(["compare", str(files[("infotaxis", 0)]), str(files[("entrotaxis", 0)]), "--json", str(out_json),
+                 "--failures"]) == 0
     out = capsys.readouterr().out
     info = json.loads(files[("infotaxis", 0)].read_text())
     line = next(ln for ln in out.splitlines() if ln.startswith("| infotaxis (fieldste)"))
@@ -174,6 +175,10 @@ def test_compare_prints_table_iv_for_policies_on_the_same_episodes_and_refuses_d
     assert (pair["a"], pair["b"], pair["episodes"]) == ("infotaxis", "entrotaxis", 3)
     assert pair["both"] + pair["only_a"] + pair["only_b"] + pair["neither"] == 3
     assert "lab, episode by episode, infotaxis vs entrotaxis: both succeed" in out
+    failed = [(p, e["index"]) for p in ("infotaxis", "entrotaxis") for e in json.loads(files[(p, 0)].read_text())[
+        "episodes_detail"] if not e["success"]]
+    assert [(r["policy"], r["index"]) for r in table["failures"]] == failed      # --failures: every failed episode
+    assert ("no failed episodes" in out) == (not failed)
     code = main(["compare", str(files[("infotaxis", 0)]), str(files[("infotaxis", 1)])])
     err = capsys.readouterr().err
     assert code == 2 and "not the same lab episodes" in err and str(files[("infotaxis", 1)]) in err
