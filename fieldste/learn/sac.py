@@ -108,17 +108,22 @@ class Agent:
                 "optimisers": {k: o.state_dict() for k, o in self.optimisers().items()},
                 "log_alpha": self.log_alpha.detach().clone(), "n_updates": self.n_updates}
 
-    def load_state_dict(self, state: Dict[str, object]) -> None:
-        mods, opts = self.modules(), self.optimisers()
-        if sorted(state["modules"]) != sorted(mods):
-            raise ValueError(f"checkpoint networks {sorted(state['modules'])} do not match {sorted(mods)}")
+    def _load_networks(self, modules: Dict[str, object], state: Dict[str, object]) -> None:
+        """``modules`` (name -> state dict, exactly this agent's networks) and ``state``'s log alpha and update
+        count."""
+        mods = self.modules()
+        if sorted(modules) != sorted(mods):
+            raise ValueError(f"checkpoint networks {sorted(modules)} do not match {sorted(mods)}")
         for k, m in mods.items():
-            m.load_state_dict(state["modules"][k])
-        for k, o in opts.items():
-            o.load_state_dict(state["optimisers"][k])
+            m.load_state_dict(modules[k])
         with torch.no_grad():
             self.log_alpha.copy_(state["log_alpha"])
         self.n_updates = int(state["n_updates"])
+
+    def load_state_dict(self, state: Dict[str, object]) -> None:
+        self._load_networks(state["modules"], state)
+        for k, o in self.optimisers().items():
+            o.load_state_dict(state["optimisers"][k])
 
     def load_weights(self, state: Dict[str, object]) -> None:
         """Warm start (``fieldste train --init-from``): the networks, log alpha and update count of another run's
@@ -130,14 +135,7 @@ class Agent:
             src.setdefault("actor_avg", src.get("actor"))
         else:
             src.pop("actor_avg", None)
-        mods = self.modules()
-        if sorted(src) != sorted(mods):
-            raise ValueError(f"checkpoint networks {sorted(src)} do not match {sorted(mods)}")
-        for k, m in mods.items():
-            m.load_state_dict(src[k])
-        with torch.no_grad():
-            self.log_alpha.copy_(state["log_alpha"])
-        self.n_updates = int(state["n_updates"])
+        self._load_networks(src, state)
 
     def actor_numpy(self) -> Dict[str, np.ndarray]:
         """The actor's weights as numpy arrays, for the collector process (which runs without torch)."""
