@@ -108,3 +108,13 @@ def test_the_np2000_fine_tuning_config_is_the_average_config_at_the_evaluation_f
     ft = load_train_config(str(TRAIN_CONFIG_DIR / "train-finetune-np2000.yaml"))
     assert (avg.n_particles, ft.n_particles) == (500, 2000)
     assert dataclasses.replace(ft, n_particles=500) == avg
+
+
+def test_the_symmetry_config_is_the_average_config_with_symmetry_augmentation():
+    """train-symmetry.yaml repeats train-average.yaml and differs only in ``symmetry_augment`` (on)."""
+    import dataclasses
+
+    avg = load_train_config(str(TRAIN_CONFIG_DIR / "train-average.yaml"))
+    sym = load_train_config(str(TRAIN_CONFIG_DIR / "train-symmetry.yaml"))
+    assert (avg.symmetry_augment, sym.symmetry_augment) == (False, True)
+    assert dataclasses.replace(sym, symmetry_augment=False) == avg
