@@ -25,12 +25,18 @@ def read_metrics(path: str | Path) -> Dict[str, List[Optional[float]]]:
     return {k: [float(r[k]) if r[k] not in ("", None) else None for r in rows] for k in keys}
 
 
+def _episodes_label(x: float, _pos=None) -> str:
+    """An episode tick: 1,000 and more in thousands ("12k", "2.5k"), so long runs' labels never run together."""
+    return f"{x / 1000:g}k" if abs(x) >= 1000 else f"{x:g}"
+
+
 def write_learning_curve(csv_path: str | Path, png_path: str | Path) -> Optional[Path]:
     """The PNG path, or None (with no file written) when matplotlib is missing or there are no rows yet."""
     try:
         import matplotlib
         matplotlib.use("Agg")
         from matplotlib import pyplot as plt
+        from matplotlib.ticker import FuncFormatter, MaxNLocator
     except ImportError:
         note = Path(png_path).with_suffix(".txt")
         note.write_text("learning_curve.png skipped: matplotlib is not installed (pip install matplotlib); "
@@ -52,10 +58,12 @@ def write_learning_curve(csv_path: str | Path, png_path: str | Path) -> Optional
             ax.set_yticks([])
         ax.set_title(title, fontsize=9)
         ax.set_xlabel("episodes", fontsize=8)
+        ax.xaxis.set_major_locator(MaxNLocator(nbins=6, integer=True))
+        ax.xaxis.set_major_formatter(FuncFormatter(_episodes_label))
         ax.grid(alpha=0.3)
     fig.tight_layout()
     tmp = Path(png_path).with_name(Path(png_path).name + ".tmp.png")
-    fig.savefig(tmp, dpi=80)
+    fig.savefig(tmp, dpi=80, bbox_inches="tight", pad_inches=0.1)    # tight: a last tick label at the edge stays whole
     plt.close(fig)
     tmp.replace(png_path)
     return Path(png_path)

@@ -425,3 +425,24 @@ def test_a_learning_curve_panel_without_values_says_why(tmp_path):
     csv_path.write_text("episodes,episode/success_rate,reward/intrinsic\n100,0.5,\n200,0.6,\n")
     png = write_learning_curve(csv_path, tmp_path / "curve.png")
     assert png is not None and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_a_learning_curve_keeps_every_tick_label_inside_the_image(tmp_path):
+    """A run whose last tick label sits at the right edge of the right-hand panels (118,400 episodes: the label
+    "120000") is drawn whole: the image's outermost pixel columns and rows are background, no label is cut off."""
+    pytest.importorskip("matplotlib")
+    from matplotlib.image import imread
+
+    from fieldste.learn.curve import _episodes_label, write_learning_curve
+    assert [_episodes_label(x) for x in (0, 500, 2500, 120000)] == ["0", "500", "2.5k", "120k"]
+    csv_path = tmp_path / "metrics.csv"
+    rows = ["episodes,episode/success_rate,episode/travel_m,episode/return,train/critic_loss,train/alpha,"
+            "reward/intrinsic"]
+    rows += [f"{e},{0.9 + 0.1 * (e % 300) / 300:.2f},{140 + 80 * (e % 700) / 700:.1f},{-12 + 24 * (e % 500) / 500:.2f},"
+             f"{125 * (e % 900) / 900:.1f},{0.17 * (e % 1100) / 1100:.4f},{1.3 * (e % 1300) / 1300:.3f}"
+             for e in range(100, 118401, 100)]
+    csv_path.write_text("\n".join(rows) + "\n")
+    png = write_learning_curve(csv_path, tmp_path / "curve.png")
+    img = imread(png)[..., :3]
+    for edge in (img[:, -1], img[:, 0], img[0], img[-1]):
+        assert edge.min() > 0.95, "a label reaches the image's edge"
