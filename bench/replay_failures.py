@@ -50,8 +50,9 @@ def main(argv=None) -> int:
         print(f"episode {e['index']:4d}: evaluation {e['failure']} after {e['steps']} steps; replayed "
               f"{'in its chunk' if args.chunk else 'alone'}: {r['failure'] or 'success'} after {r['steps']} steps, "
               f"std {r['std_xy_m']:.2f} m", flush=True)
-    print(f"{len(fails) - again} of {len(fails)} failures succeed replayed {'in their chunk' if args.chunk else 'alone'}"
-          f" ({result['policy']}, {result['env']}, seed {result['seed']})")
+    how = "in their chunk" if args.chunk else "alone"
+    print(f"{len(fails) - again} of {len(fails)} failures succeed replayed {how} "
+          f"({result['policy']}, {result['env']}, seed {result['seed']})")
     return 0
 
 
