@@ -23,11 +23,9 @@ import numpy as np  # noqa: E402
 
 from fieldste.config import load_env_config  # noqa: E402
 from fieldste.episode import next_position  # noqa: E402
-from fieldste.evaluate import filter_rng, run_episode, with_max_steps  # noqa: E402
+from fieldste.evaluate import CHUNK, filter_rng, run_episode, with_max_steps  # noqa: E402
 from fieldste.policies import make_policy  # noqa: E402
 from fieldste.scenarios import Scenario  # noqa: E402
-
-CHUNK = 5   # fieldste.evaluate.evaluate's default chunk
 
 
 class _Recorder:
@@ -90,17 +88,16 @@ def main(argv=None) -> int:
     result = json.loads(Path(args.result).read_text())
     fails = [e for e in result["episodes_detail"] if not e["success"]]
     again = 0
+    how = "in its chunk" if args.chunk else "alone"
     for e in fails:
         r = replay(result, e["index"], args.chunk)
         again += not r["success"]
         if args.png:
-            save_figure(result, e["index"], r, "in its chunk" if args.chunk else "alone",
-                        Path(args.png) / f"episode-{e['index']}.png")
+            save_figure(result, e["index"], r, how, Path(args.png) / f"episode-{e['index']}.png")
         print(f"episode {e['index']:4d}: evaluation {e['failure']} after {e['steps']} steps; replayed "
-              f"{'in its chunk' if args.chunk else 'alone'}: {r['failure'] or 'success'} after {r['steps']} steps, "
+              f"{how}: {r['failure'] or 'success'} after {r['steps']} steps, "
               f"std {r['std_xy_m']:.2f} m", flush=True)
-    how = "in their chunk" if args.chunk else "alone"
-    print(f"{len(fails) - again} of {len(fails)} failures succeed replayed {how} "
+    print(f"{len(fails) - again} of {len(fails)} failures succeed replayed {how.replace('its', 'their')} "
           f"({result['policy']}, {result['env']}, seed {result['seed']})")
     return 0
 

@@ -50,6 +50,9 @@ PARK2022_COUNTERPART = {("infotaxis", 16): "infotaxis, 16 headings", ("entrotaxi
                         ("entrotaxis", 16): "entrotaxis, 16 headings"}
 
 
+CHUNK = 5   # episodes per work item, each with a policy of its own (docs/conventions.md, "Feature seeding")
+
+
 def filter_rng(seed: int, index: int) -> np.random.Generator:
     return np.random.default_rng([seed, index])
 
@@ -167,7 +170,7 @@ def with_max_steps(cfg: EnvConfig, max_steps: Optional[int]) -> EnvConfig:
 
 
 def evaluate(env: str, policy: str, scenarios: Sequence[Scenario], seed: int, workers: int = 1,
-             policy_kwargs: Optional[Dict] = None, progress: bool = True, chunk: int = 5,
+             policy_kwargs: Optional[Dict] = None, progress: bool = True, chunk: int = CHUNK,
              max_steps: Optional[int] = None, ray: Optional[str] = None) -> Dict:
     """Run every scenario with ``policy`` and summarise as the JSON of the evaluation CLI. ``max_steps``
     overrides the config's step limit (see :func:`with_max_steps`). ``ray`` (a cluster address or ``auto``) runs
