@@ -40,7 +40,9 @@ from fieldste.numerics import logsumexp
 from fieldste.policies import candidate_headings
 
 _DIM = 3
+_LOG_2PI_DIM = _DIM * np.log(2.0 * np.pi)
 _PAIRS = ((0, 1), (0, 2), (1, 2))
+_PAIR_ROWS, _PAIR_COLS = (np.array(ix) for ix in zip(*_PAIRS))
 
 FEATURE_LAYOUT = 2
 """Version of the observation layout. 1: sorted components, std, q / q_max, 10 K + 5 floats. 2: slot-matched
@@ -93,8 +95,10 @@ def lookahead_features(theta: np.ndarray, logw: np.ndarray, position_xy: np.ndar
     cand = next_position(np.asarray(position_xy, float)[:, None, :], heads[None, :], cfg.step_m)   # (B, 8, 2)
     c = predict(theta, cand, plume)                                                                # (B, 8, n)
     w = np.exp(logw - logsumexp(logw, axis=1, keepdims=True))[:, None, :]
-    mean = np.sum(w * c, axis=-1)
-    second = np.sum(w * c * c, axis=-1)                                                           # E_w[c^2]
+    wc = w * c
+    mean = wc.sum(axis=-1)
+    wc *= c
+    second = wc.sum(axis=-1)                                                                      # E_w[c^2]
     var = np.maximum(second - mean * mean, 0.0)
     noise = s.sigma_env ** 2 + s.beta ** 2 * second
     return np.concatenate([np.log1p(mean / s.sigma_env), 0.5 * np.log1p(var / noise)], axis=1)
@@ -150,8 +154,11 @@ def _log_gauss(ut: np.ndarray, mix: Mixture, dev: Optional[np.ndarray] = None) -
     prec = np.linalg.inv(mix.covs)
     _, logdet = np.linalg.slogdet(mix.covs)
     d = _deviations(ut, mix.means) if dev is None else dev
-    maha = np.einsum("bkin,bkin->bkn", d, prec @ d)
-    return -0.5 * (maha + logdet[..., None] + _DIM * np.log(2.0 * np.pi))
+    out = np.einsum("bkin,bkin->bkn", d, prec @ d)                          # the Mahalanobis distances
+    out += logdet[..., None]
+    out += _LOG_2PI_DIM
+    out *= -0.5
+    return out
 
 
 def em(u: np.ndarray, w: np.ndarray, mix: Mixture, iterations: int, ridge: float, rng=None) -> Mixture:
@@ -161,14 +168,19 @@ def em(u: np.ndarray, w: np.ndarray, mix: Mixture, iterations: int, ridge: float
     eye = np.eye(_DIM) * ridge
     d = None                                           # deviations from mix.means, kept from the last M-step
     for _ in range(iterations):
-        logp = _log_gauss(ut, mix, d) + np.log(np.maximum(mix.weights, 1e-300))[..., None]
-        resp = np.exp(logp - logsumexp(logp, axis=1, keepdims=True))          # (B, K, N)
-        wr = resp * w[:, None, :]
+        logp = _log_gauss(ut, mix, d)
+        logp += np.log(np.maximum(mix.weights, 1e-300))[..., None]
+        wr = np.subtract(logp, logsumexp(logp, axis=1, keepdims=True), out=logp)
+        np.exp(wr, out=wr)                                                   # responsibilities (B, K, N)
+        wr *= w[:, None, :]                                                  # ... times the particle weights
         nk = wr.sum(axis=2)                                                  # (B, K)
         safe = np.maximum(nk, 1e-12)
-        means = (wr @ u) / safe[..., None]
+        means = wr @ u
+        means /= safe[..., None]
         d = _deviations(ut, means)                                           # (B, K, 3, N)
-        covs = ((d * wr[:, :, None, :]) @ d.swapaxes(-1, -2)) / safe[..., None, None] + eye
+        covs = (d * wr[:, :, None, :]) @ d.swapaxes(-1, -2)
+        covs /= safe[..., None, None]
+        covs += eye
         mix = Mixture(nk / nk.sum(axis=1, keepdims=True), means, covs)
         collapsed = nk < 1e-4
         if collapsed.any():
@@ -231,7 +243,7 @@ def log_std_feature(std: np.ndarray) -> np.ndarray:
 def mixture_features(mix: Mixture) -> np.ndarray:
     """Per component [mean (3), log-std (3), correlations (3), weight (1)] -> ``(B, 10 K)``."""
     std = np.sqrt(np.maximum(np.diagonal(mix.covs, axis1=-2, axis2=-1), 1e-18))
-    corr = np.stack([mix.covs[..., i, j] / (std[..., i] * std[..., j]) for i, j in _PAIRS], axis=-1)
+    corr = (mix.covs / (std[..., :, None] * std[..., None, :]))[..., _PAIR_ROWS, _PAIR_COLS]
     per = np.concatenate([mix.means, log_std_feature(std), np.clip(corr, -1.0, 1.0), mix.weights[..., None]],
                          axis=-1)
     return per.reshape(per.shape[0], -1)
@@ -342,7 +354,8 @@ class BeliefFeatures:
         (all ``batch`` environments by default). ``fit_theta``/``fit_logw``: the subsample the mixture is fitted to,
         when the caller already has it (else drawn here)."""
         fc = self.cfg.features
-        rows = np.arange(self.batch) if rows is None else np.asarray(rows)
+        every = rows is None                    # all rows (the robot's B = 1): views instead of row copies
+        rows = np.arange(self.batch) if every else np.asarray(rows)
         if fit_theta is None:
             fit_theta, fit_logw = subsample(theta, logw, fc.n_particles)
         u = normalise_particles(fit_theta, self.cfg)
@@ -353,21 +366,29 @@ class BeliefFeatures:
             self.mix = Mixture(np.full((self.batch, k), 1.0 / k), np.zeros((self.batch, k, _DIM)),
                                np.broadcast_to(np.eye(_DIM), (self.batch, k, _DIM, _DIM)).copy())
         cold = self._fresh[rows]
-        mix = Mixture(self.mix.weights[rows], self.mix.means[rows], self.mix.covs[rows])
-        previous = mix.means.copy()
-        rngs = [self.rngs[b] for b in rows]
-        if cold.any():
+        any_cold = bool(cold.any())
+        if every and not any_cold:              # a warm step only reads the previous mixture (em makes a new one)
+            mix, rngs = self.mix, self.rngs
+        else:
+            mix = Mixture(self.mix.weights[rows], self.mix.means[rows], self.mix.covs[rows])
+            rngs = [self.rngs[b] for b in rows]
+        previous = mix.means
+        if any_cold:
+            previous = previous.copy()
             c = np.nonzero(cold)[0]
             init = em(u[c], w[c], _kmeanspp(u[c], w[c], fc.n_components, fc.ridge, [rngs[i] for i in c]),
                       fc.em_iterations_cold - fc.em_iterations, fc.ridge, [rngs[i] for i in c])
             mix.weights[c], mix.means[c], mix.covs[c] = init.weights, init.means, init.covs
         mix = em(u, w, mix, fc.em_iterations, fc.ridge, rngs)
         ordered = match_components(mix, previous)
-        if cold.any():
+        if any_cold:
             srt = sort_components(Mixture(mix.weights[cold], mix.means[cold], mix.covs[cold]))
             ordered.weights[cold], ordered.means[cold], ordered.covs[cold] = srt.weights, srt.means, srt.covs
         mix = ordered
-        self.mix.weights[rows], self.mix.means[rows], self.mix.covs[rows] = mix.weights, mix.means, mix.covs
+        if every:
+            self.mix = Mixture(mix.weights.copy(), mix.means.copy(), mix.covs.copy()) if mix is self.mix else mix
+        else:
+            self.mix.weights[rows], self.mix.means[rows], self.mix.covs[rows] = mix.weights, mix.means, mix.covs
         self._fresh[rows] = False
         wa = np.exp(logw - logsumexp(logw, axis=1, keepdims=True))
         mean = normalise_particles(np.einsum("bn,bni->bi", wa, theta), self.cfg)   # the map is affine

@@ -74,6 +74,9 @@ def subsample(theta: np.ndarray, logw: np.ndarray, m: int):
     cdf = np.cumsum(np.exp(logw), axis=1)
     cdf /= cdf[:, -1:]
     u = (np.arange(m) + 0.5) / m
+    if b == 1:                                  # the robot's decision: the same indices without the row offsets
+        idx = np.minimum(np.searchsorted(cdf[0], u, side="right"), n - 1)
+        return theta[:, idx], np.full((1, m), -np.log(m))
     offs = np.arange(b)[:, None]
     flat = np.searchsorted((cdf + offs).ravel(), (u[None, :] + offs).ravel(), side="right")
     idx = np.minimum(flat.reshape(b, m) - offs * n, n - 1)

@@ -9,8 +9,14 @@ def logsumexp(a: np.ndarray, axis: int = -1, keepdims: bool = False) -> np.ndarr
     """log(sum(exp(a))) along ``axis``, stable; rows that are all ``-inf`` give ``-inf``.
 
     (scipy.special.logsumexp does the same with more generality and several times the overhead on the
-    small batched arrays of the environment step.)"""
-    m = np.max(a, axis=axis, keepdims=True)
-    m = np.where(np.isfinite(m), m, 0.0)
-    out = np.log(np.sum(np.exp(a - m), axis=axis, keepdims=True)) + m
+    small batched arrays of the environment step; at the robot's B = 1 the cost is the count of NumPy calls and
+    arrays, which this keeps low without changing a bit of the result.)"""
+    a = np.asarray(a)
+    m = a.max(axis=axis, keepdims=True)
+    if not np.isfinite(m).all():
+        m = np.where(np.isfinite(m), m, 0.0)
+    e = a - m
+    e = np.exp(e, out=e) if e.dtype.kind == "f" else np.exp(e)      # in place: the same values, one array fewer
+    out = np.log(e.sum(axis=axis, keepdims=True))
+    out += m
     return out if keepdims else np.squeeze(out, axis=axis)

@@ -17,7 +17,8 @@ from fieldste.features import (
     normalise_particles,
     sort_components,
 )
-from fieldste.filter import PlumeParams
+from fieldste.filter import ParticleFilter, PlumeParams
+from fieldste.scenarios import generate_scenarios
 
 CFG = load_env_config("env1")
 PLUME = PlumeParams(np.array([1000.0]), np.array([5.0]), np.array([2.5]), np.array([np.pi / 2]))
@@ -324,3 +325,20 @@ def test_the_lookahead_information_term_prefers_the_heading_infotaxis_takes():
     scores = make_policy("infotaxis", cfg).scores(pf, pos[0])
     assert int(np.argmax(la)) in (1, 5) and int(np.argmax(scores)) in (1, 5)
     assert la[[3, 7]].max() < la[[1, 5]].min()
+
+
+def test_the_whole_batch_path_gives_the_bits_of_the_per_row_path():
+    """The robot's call (all rows, B = 1) takes a shortcut past the row copies: the features, cold start and warm
+    steps alike, are bit for bit those of the same extractor asked for row 0 explicitly."""
+    cfg = load_env_config("env2")
+    pf = ParticleFilter.for_scenario(cfg, generate_scenarios(cfg, 1, 3)[0], np.random.default_rng(0))
+    every, explicit = (BeliefFeatures(cfg, 1, np.random.default_rng(7)) for _ in range(2))
+    for t in range(6):
+        pos = np.array([[10.0 + 2 * t, 12.0]])
+        pf.update(pos[0, 0], pos[0, 1], 0.5 if t % 2 else 0.0)
+        a = every(pf.state.theta, pf.state.logw, pos, pf.plume)
+        b = explicit(pf.state.theta, pf.state.logw, pos, pf.plume, rows=np.array([0]))
+        np.testing.assert_array_equal(a, b)
+        if t == 3:
+            every.reset()
+            explicit.reset([0])
