@@ -21,6 +21,7 @@ import copy
 import json
 import platform
 import statistics
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -55,6 +56,25 @@ def beliefs(cfg, n: int, seed: int):
     return out
 
 
+def machine() -> dict:
+    """What the figures depend on: the CPU, its vector units as NumPy uses them (exp and log run several times
+    faster with AVX-512), NumPy's version and the commit."""
+    cpu = next((ln.split(":", 1)[1].strip() for ln in Path("/proc/cpuinfo").read_text().splitlines()
+                if ln.startswith("model name")), platform.processor()) if Path("/proc/cpuinfo").exists() else \
+        platform.processor()
+    try:
+        from numpy._core._multiarray_umath import __cpu_features__ as feats
+    except ImportError:                                      # NumPy < 2
+        feats = {}
+    try:
+        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=Path(__file__).resolve().parents[1],
+                                capture_output=True, text=True, timeout=5).stdout.strip() or "unknown"
+    except (OSError, subprocess.SubprocessError):
+        commit = "unknown"
+    return {"machine": f"{platform.machine()} {cpu or ''}".strip(), "numpy": np.__version__,
+            "avx2": bool(feats.get("AVX2")), "avx512f": bool(feats.get("AVX512F")), "commit": commit}
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--model", required=True, help="an ONNX policy (fieldste export)")
@@ -86,7 +106,7 @@ def main() -> int:
                 times[(name, "with_update")].append((t2 - t0) * 1e3)
     med = {f"{n}_{k}_ms": statistics.median(v) for (n, k), v in times.items()}
     res = {"env": a.env, "model": a.model, "seed": a.seed, "beliefs": a.beliefs, "repeats": a.repeats,
-           "machine": f"{platform.machine()} {platform.processor() or ''}".strip(), **med,
+           **machine(), **med,
            "speedup_policy": med["infotaxis_policy_ms"] / med["learned_policy_ms"],
            "speedup_with_update": med["infotaxis_with_update_ms"] / med["learned_with_update_ms"]}
     res["meets_2ms"] = med["learned_policy_ms"] <= TARGET_MS
