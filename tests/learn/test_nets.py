@@ -147,7 +147,7 @@ def test_wrapped_heading_log_prob_is_the_gaussian_on_the_heading():
     assert unwrapped.float().mean() > 0.9          # rows where sigma eps went past +-pi compare modulo the wrap
     assert torch.allclose(logp[unwrapped], ref[unwrapped], atol=1e-4)
     assert torch.allclose(det, actor(obs)) and torch.allclose(det.norm(dim=1), torch.ones(256), atol=1e-5)
-    assert float(log_std.max()) <= WRAPPED_LOG_STD_MAX
+    assert float(log_std.detach().max()) <= WRAPPED_LOG_STD_MAX
     # at the clamp the Gaussian's entropy stays below the uniform heading's: the target cannot ask for more
     assert 0.5 * math.log(2 * math.pi * math.e) + WRAPPED_LOG_STD_MAX < math.log(2 * math.pi)
 
