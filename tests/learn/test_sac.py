@@ -98,19 +98,19 @@ def test_behaviour_cloning_loss_is_circular_and_pulls_the_actor_to_the_demonstra
     obs = torch.from_numpy(rng.standard_normal((64, 5)).astype(np.float32))
     with torch.no_grad():
         own = agent.actor(obs)
-    assert float(bc_loss(agent.actor, obs, own)) == pytest.approx(0.0, abs=1e-10)
+    assert float(bc_loss(agent.actor, obs, own).detach()) == pytest.approx(0.0, abs=1e-10)
     opposite = own + math.pi
-    assert float(bc_loss(agent.actor, obs, opposite)) == pytest.approx(4.0, abs=1e-5)        # 2 - 2 cos(pi)
-    assert float(bc_loss(agent.actor, obs, own + 2 * math.pi)) == pytest.approx(0.0, abs=1e-5)  # -pi == +pi
+    assert float(bc_loss(agent.actor, obs, opposite).detach()) == pytest.approx(4.0, abs=1e-5)        # 2 - 2 cos(pi)
+    assert float(bc_loss(agent.actor, obs, own + 2 * math.pi).detach()) == pytest.approx(0.0, abs=1e-5)  # -pi == +pi
     # a few updates with the cloning term bring the actor's heading to a demonstrated one
     demo = Batch(obs.numpy(), np.full((64, 1), 2.0, np.float32), np.zeros(64, np.float32), obs.numpy(),
                  np.zeros(64, np.float32))
     batch = Batch(rng.standard_normal((32, 5)).astype(np.float32), rng.uniform(-3, 3, (32, 1)).astype(np.float32),
                   np.zeros(32, np.float32), rng.standard_normal((32, 5)).astype(np.float32), np.zeros(32, np.float32))
-    before = float(bc_loss(agent.actor, obs, torch.full((64, 1), 2.0)))
+    before = float(bc_loss(agent.actor, obs, torch.full((64, 1), 2.0)).detach())
     for _ in range(150):
         m = sac_update(agent, batch, demo, 5.0)
-    assert "train/bc_loss" in m and float(bc_loss(agent.actor, obs, torch.full((64, 1), 2.0))) < 0.3 * before
+    assert "train/bc_loss" in m and float(bc_loss(agent.actor, obs, torch.full((64, 1), 2.0)).detach()) < 0.3 * before
 
 
 def test_behaviour_cloning_needs_the_infotaxis_warm_up():
