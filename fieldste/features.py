@@ -385,8 +385,8 @@ class BeliefFeatures:
             srt = sort_components(Mixture(mix.weights[cold], mix.means[cold], mix.covs[cold]))
             ordered.weights[cold], ordered.means[cold], ordered.covs[cold] = srt.weights, srt.means, srt.covs
         mix = ordered
-        if every:
-            self.mix = Mixture(mix.weights.copy(), mix.means.copy(), mix.covs.copy()) if mix is self.mix else mix
+        if every:                               # em's mixture is new arrays: keep it, no copy
+            self.mix = mix
         else:
             self.mix.weights[rows], self.mix.means[rows], self.mix.covs[rows] = mix.weights, mix.means, mix.covs
         self._fresh[rows] = False
