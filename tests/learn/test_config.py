@@ -118,3 +118,15 @@ def test_the_symmetry_config_is_the_average_config_with_symmetry_augmentation():
     sym = load_train_config(str(TRAIN_CONFIG_DIR / "train-symmetry.yaml"))
     assert (avg.symmetry_augment, sym.symmetry_augment) == (False, True)
     assert dataclasses.replace(sym, symmetry_augment=False) == avg
+
+
+def test_the_sac_phase_config_is_the_symmetry_config_at_twice_the_update_ratio():
+    """train-sac-phase.yaml repeats train-symmetry.yaml and differs only in ``updates_per_step`` (0.5, not 0.25), so
+    the cloning weight reaches its floor after half the env-steps."""
+    import dataclasses
+
+    sym = load_train_config(str(TRAIN_CONFIG_DIR / "train-symmetry.yaml"))
+    sac = load_train_config(str(TRAIN_CONFIG_DIR / "train-sac-phase.yaml"))
+    assert (sym.updates_per_step, sac.updates_per_step) == (0.25, 0.5)
+    assert dataclasses.replace(sac, updates_per_step=0.25) == sym
+    assert sac.bc_weight_at(180_000) == sac.bc_floor == 0.5
