@@ -21,7 +21,6 @@ import copy
 import json
 import platform
 import statistics
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -33,6 +32,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from fieldste.config import load_env_config  # noqa: E402
 from fieldste.filter import ParticleFilter  # noqa: E402
 from fieldste.policies import make_policy  # noqa: E402
+from fieldste.provenance import git_commit  # noqa: E402
 from fieldste.scenarios import generate_scenarios  # noqa: E402
 from fieldste.sensor import measure  # noqa: E402
 
@@ -66,11 +66,7 @@ def machine() -> dict:
         from numpy._core._multiarray_umath import __cpu_features__ as feats
     except ImportError:                                      # NumPy < 2
         feats = {}
-    try:
-        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=Path(__file__).resolve().parents[1],
-                                capture_output=True, text=True, timeout=5).stdout.strip() or "unknown"
-    except (OSError, subprocess.SubprocessError):
-        commit = "unknown"
+    commit = git_commit(Path(__file__).resolve().parents[1], short=True)
     return {"machine": f"{platform.machine()} {cpu or ''}".strip(), "numpy": np.__version__,
             "avx2": bool(feats.get("AVX2")), "avx512f": bool(feats.get("AVX512F")), "commit": commit}
 

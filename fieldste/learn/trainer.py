@@ -20,7 +20,6 @@ import math
 import multiprocessing as mp
 import os
 import signal
-import subprocess
 import threading
 import time
 from dataclasses import dataclass
@@ -38,6 +37,7 @@ from fieldste.learn.collector import collector_main, training_env_config
 from fieldste.learn.config import TrainConfig, check_variant, variant_curiosity, variant_reward
 from fieldste.learn.replay import ReplayBuffer
 from fieldste.learn.sac import Agent, sac_update
+from fieldste.provenance import git_commit
 
 CHECKPOINT = "checkpoint.pt"
 PORTABLE = "checkpoint-portable.pt"
@@ -64,15 +64,6 @@ class TrainResult:
     updates: int
     wall_s: float
     checkpoint: Path
-
-
-def git_commit(where: Path) -> str:
-    try:
-        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=str(where), capture_output=True, text=True,
-                             timeout=5)
-        return out.stdout.strip() if out.returncode == 0 else "unknown"
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
 
 
 class _Collector:

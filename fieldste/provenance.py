@@ -1,0 +1,16 @@
+"""Where a figure came from: the commit of the tree that produced it (torch-free, for benchmarks and training)."""
+from __future__ import annotations
+
+import subprocess
+from pathlib import Path
+
+
+def git_commit(where: Path | str, short: bool = False) -> str:
+    """The commit checked out at ``where`` (``git rev-parse HEAD``, or its short form), or ``"unknown"`` outside a
+    git work tree or without git."""
+    cmd = ["git", "rev-parse", "--short", "HEAD"] if short else ["git", "rev-parse", "HEAD"]
+    try:
+        out = subprocess.run(cmd, cwd=str(where), capture_output=True, text=True, timeout=5)
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    return out.stdout.strip() or "unknown" if out.returncode == 0 else "unknown"
