@@ -21,12 +21,17 @@ def excess(runs: dict) -> dict:
     first = next(iter(runs.values()))
     if any((d["env"], d["seed"]) != (first["env"], first["seed"]) for d in runs.values()):
         raise SystemExit("travel_excess: the evaluations are of different envs or seeds")
+    ref_name, ref = next(iter(details.items()))
+    for name, det in details.items():   # the same (seed, index) must mean the same scenario in every file
+        bad = [i for i in det.keys() & ref.keys() if det[i]["scenario"] != ref[i]["scenario"]]
+        if bad or det.keys() != ref.keys():
+            raise SystemExit(f"travel_excess: {name} and {ref_name} are not the same scenarios "
+                             f"(first differing index {min(bad) if bad else sorted(det.keys() ^ ref.keys())[0]})")
     step = float(first["step_m"])
     both = sorted(set.intersection(*(set(i for i, e in det.items() if e["success"]) for det in details.values())))
     if not both:
         raise SystemExit("travel_excess: no scenario that every evaluation solves")
-    sc = next(iter(details.values()))
-    line = [math.dist(sc[i]["scenario"]["source_xy_m"], sc[i]["scenario"]["start_xy_m"]) / step for i in both]
+    line = [math.dist(ref[i]["scenario"]["source_xy_m"], ref[i]["scenario"]["start_xy_m"]) / step for i in both]
     out = {"env": first["env"], "seed": first["seed"], "solved_by_all": len(both), "step_m": step,
            "straight_line_steps": sum(line) / len(line), "runs": {}}
     for name, det in details.items():

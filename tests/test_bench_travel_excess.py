@@ -33,3 +33,13 @@ def test_evaluations_of_different_seeds_are_refused():
     other = dict(_eval("b", [1, 1, 1], [True] * 3), seed=4)
     with pytest.raises(SystemExit, match="different envs or seeds"):
         te.excess({"a": _eval("a", [1, 1, 1], [True] * 3), "b": other})
+
+
+def test_evaluations_of_the_same_seed_but_other_scenarios_are_refused():
+    te = load_bench("travel_excess")
+    other = _eval("b", [1, 1, 1], [True] * 3)
+    other["episodes_detail"][2]["scenario"] = {"start_xy_m": [1.0, 0.0], "source_xy_m": [0.0, 4.0]}
+    with pytest.raises(SystemExit, match="not the same scenarios .first differing index 2"):
+        te.excess({"a": _eval("a", [1, 1, 1], [True] * 3), "b": other})
+    with pytest.raises(SystemExit, match="not the same scenarios"):   # a file with fewer episodes
+        te.excess({"a": _eval("a", [1, 1, 1], [True] * 3), "b": _eval("b", [1, 1], [True] * 2)})
