@@ -23,10 +23,11 @@ def excess(runs: dict) -> dict:
         raise SystemExit("travel_excess: the evaluations are of different envs or seeds")
     ref_name, ref = next(iter(details.items()))
     for name, det in details.items():   # the same (seed, index) must mean the same scenario in every file
-        bad = [i for i in det.keys() & ref.keys() if det[i]["scenario"] != ref[i]["scenario"]]
-        if bad or det.keys() != ref.keys():
+        differ = [i for i in det.keys() | ref.keys()
+                  if i not in det or i not in ref or det[i]["scenario"] != ref[i]["scenario"]]
+        if differ:
             raise SystemExit(f"travel_excess: {name} and {ref_name} are not the same scenarios "
-                             f"(first differing index {min(bad) if bad else sorted(det.keys() ^ ref.keys())[0]})")
+                             f"(first differing index {min(differ)})")
     step = float(first["step_m"])
     both = sorted(set.intersection(*(set(i for i, e in det.items() if e["success"]) for det in details.values())))
     if not both:
