@@ -2,7 +2,8 @@
 
 One call of :func:`sac_update` on a replay minibatch:
 
-1. intrinsic reward r^i (eq. 17) from the *current* forward network (never stored), total r = r^e + eta r^i (24);
+1. intrinsic reward r^i (eq. 17) from the *current* forward network (never stored), total r = r^e + eta r^i (24),
+   less ``step_cost`` when it is set (a fieldste knob, 0 = the paper);
 2. target y = r + gamma (1 - terminated) [min_j Q_target_j(s', a') - alpha log pi(a'|s')], a' ~ pi(.|s') (25);
 3. critic loss sum_j (Q_j(s, a) - y)^2 (26), one Adam step;
 4. actor loss alpha log pi(a|s) - min_j Q_j(s, a), a ~ pi(.|s) (27), one Adam step;
@@ -214,6 +215,9 @@ def sac_update(agent: Agent, batch: Batch, demo: Optional[Batch] = None,
         reward = reward + cfg.eta * r_int
         metrics["reward/intrinsic"] = float(raw.mean())
         metrics["reward/intrinsic_scaled"] = float(r_int.mean())
+    if cfg.step_cost:
+        reward = reward - cfg.step_cost        # a cost per step (docs/conventions.md, "Step cost"), never stored
+    metrics["reward/total"] = float(reward.mean())
 
     # one actor pass over [s; s']: a ~ pi(.|s) for eq. 27-28 (with gradient), a' ~ pi(.|s') for eq. 25 (without)
     n = b.obs.shape[0]

@@ -120,6 +120,18 @@ def test_the_symmetry_config_is_the_average_config_with_symmetry_augmentation():
     assert dataclasses.replace(sym, symmetry_augment=False) == avg
 
 
+def test_the_step_cost_config_is_the_sac_phase_config_with_a_cost_per_step():
+    """train-step-cost.yaml repeats train-sac-phase.yaml and differs only in ``step_cost`` (0.1, not 0): with gamma
+    0.99 a search that never converges is priced at 0.1 / (1 - 0.99) = 10, the success reward."""
+    import dataclasses
+
+    sac = load_train_config(str(TRAIN_CONFIG_DIR / "train-sac-phase.yaml"))
+    cost = load_train_config(str(TRAIN_CONFIG_DIR / "train-step-cost.yaml"))
+    assert (sac.step_cost, cost.step_cost) == (0.0, 0.1)
+    assert dataclasses.replace(cost, step_cost=0.0) == sac
+    assert cost.step_cost / (1 - cost.gamma) == pytest.approx(10.0)
+
+
 def test_the_sac_phase_config_is_the_symmetry_config_at_twice_the_update_ratio():
     """train-sac-phase.yaml repeats train-symmetry.yaml and differs only in ``updates_per_step`` (0.5, not 0.25), so
     the cloning weight reaches its floor after half the env-steps."""

@@ -310,3 +310,23 @@ def test_a_checkpoint_restores_the_averaged_actor():
     assert torch.equal(a.actor_avg.mean.weight, b.actor_avg.mean.weight)
     with pytest.raises(ValueError, match="actor_avg"):
         Agent(6, TrainConfig(hidden1=16, hidden2=8, batch_size=64), curiosity=False).load_state_dict(a.state_dict())
+
+
+@pytest.mark.parametrize("curiosity", [False, True])
+def test_a_step_cost_lowers_every_rows_total_reward_by_it_and_is_never_stored(curiosity):
+    """``step_cost`` c: the reward eq. 25 bootstraps from is eq. 24's less c on every row, success rows included (a
+    constant cost per step that only termination stops); the batch, as the replay buffer holds it, is unchanged."""
+    import dataclasses
+
+    rng = np.random.default_rng(4)
+    batch = Batch(rng.standard_normal((32, 5)).astype(np.float32), rng.uniform(-1, 1, (32, 2)).astype(np.float32),
+                  rng.standard_normal(32).astype(np.float32), rng.standard_normal((32, 5)).astype(np.float32),
+                  (rng.uniform(size=32) < 0.2).astype(np.float32))
+    stored = batch.reward.copy()
+    cfg = TrainConfig(hidden1=32, hidden2=16, batch_size=32)
+    plain = sac_update(Agent(5, cfg, curiosity=curiosity, seed=3), batch)
+    costly = sac_update(Agent(5, dataclasses.replace(cfg, step_cost=0.25), curiosity=curiosity, seed=3), batch)
+    assert costly["reward/total"] == pytest.approx(plain["reward/total"] - 0.25, abs=1e-6)
+    assert costly["reward/extrinsic"] == plain["reward/extrinsic"]
+    np.testing.assert_array_equal(batch.reward, stored)
+    assert TrainConfig().step_cost == 0.0
