@@ -83,8 +83,9 @@ class TrainConfig:
                                      "beside it (theta_avg <- rate theta + (1 - rate) theta_avg after each update; "
                                      "it never acts or trains); fieldste export --actor average writes it; 0 = none")
     step_cost: float = rng_field(0.0, lo=0.0, hi=1e3, doc="subtracted from every transition's total reward (eq. 24) "
-                                 "when a minibatch is sampled, never stored: a cost per step that only success (the "
-                                 "one termination under the boundary guard) stops; 0 = the paper's reward")
+                                 "when a minibatch is sampled, never stored: a cost per step that only convergence (on "
+                                 "the source or a wrong estimate: the terminations under the boundary guard) stops; "
+                                 "0 = the paper's reward")
     n_particles: int = rng_field(2000, lo=10, hi=1_000_000, doc="particle count of the training env's filter")
     lookahead: bool = field(default=False, metadata={"doc": "observe the look-ahead features too (feature layout "
                                                          "3: the belief's one-step prediction along 8 headings)"})
