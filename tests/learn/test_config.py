@@ -132,6 +132,21 @@ def test_the_step_cost_config_is_the_sac_phase_config_with_a_cost_per_step():
     assert cost.step_cost / (1 - cost.gamma) == pytest.approx(10.0)
 
 
+def test_the_low_floor_config_is_the_step_cost_config_with_a_fifth_of_the_cloning_floor():
+    """train-step-cost-low-floor.yaml repeats train-step-cost.yaml and differs only in ``bc_floor`` (0.1, not 0.5),
+    a key that may change on --resume, so a step-cost run can continue under it."""
+    import dataclasses
+
+    from fieldste.learn.trainer import RESUME_CHANGEABLE
+
+    cost = load_train_config(str(TRAIN_CONFIG_DIR / "train-step-cost.yaml"))
+    low = load_train_config(str(TRAIN_CONFIG_DIR / "train-step-cost-low-floor.yaml"))
+    assert (cost.bc_floor, low.bc_floor) == (0.5, 0.1)
+    assert dataclasses.replace(low, bc_floor=0.5) == cost
+    assert "bc_floor" in RESUME_CHANGEABLE
+    assert low.bc_weight_at(10**6) == pytest.approx(0.1)
+
+
 def test_the_sac_phase_config_is_the_symmetry_config_at_twice_the_update_ratio():
     """train-sac-phase.yaml repeats train-symmetry.yaml and differs only in ``updates_per_step`` (0.5, not 0.25), so
     the cloning weight reaches its floor after half the env-steps."""
