@@ -94,7 +94,10 @@ def live_run(tmp_path_factory):
     warm_foxglove_runtime(foxglove)
     tmp = tmp_path_factory.mktemp("foxglove_live")
     robot_cfg, monitor_cfg = loopback_pair(free_tcp_port())
-    cfg = override(default_mission_config(), {"seed": 10, "robot_id": ROBOT, "max_steps": 6})
+    # seed 12: the source is about 4 m from where the belief sits after 6 steps (std 3.2 m), so the mission ends on the
+    # step limit whatever the shipped model does (seed 10 starts beside its source: the lab model of 2026-12-24
+    # converged there in 5 steps)
+    cfg = override(default_mission_config(), {"seed": 12, "robot_id": ROBOT, "max_steps": 6})
     env = cfg.env_config()
     wall = itertools.count(WALL0, 1000)
     bridge = FoxgloveBridge(monitor_cfg, robot="*", port=0, wall_ns=lambda: next(wall))
