@@ -94,9 +94,9 @@ def live_run(tmp_path_factory):
     warm_foxglove_runtime(foxglove)
     tmp = tmp_path_factory.mktemp("foxglove_live")
     robot_cfg, monitor_cfg = loopback_pair(free_tcp_port())
-    # seed 12: the source is about 4 m from where the belief sits after 6 steps (std 3.2 m), so the mission ends on the
-    # step limit whatever the shipped model does (seed 10 starts beside its source: the lab model of 2026-12-24
-    # converged there in 5 steps)
+    # seed 12: after 6 steps of the 2026-12-24 lab model the estimate is still 3.95 m from the source (std 3.2 m), far
+    # from converging, so the mission ends on the step limit (seed 10 starts beside its source: that model converged
+    # there in 5 steps)
     cfg = override(default_mission_config(), {"seed": 12, "robot_id": ROBOT, "max_steps": 6})
     env = cfg.env_config()
     wall = itertools.count(WALL0, 1000)
