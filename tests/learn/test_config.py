@@ -147,6 +147,22 @@ def test_the_low_floor_config_is_the_step_cost_config_with_a_fifth_of_the_clonin
     assert low.bc_weight_at(10**6) == pytest.approx(0.1)
 
 
+def test_the_high_step_cost_config_is_the_low_floor_config_at_three_times_the_cost_per_step():
+    """train-step-cost-high.yaml repeats train-step-cost-low-floor.yaml and differs only in ``step_cost`` (0.3, not
+    0.1): a search that never converges is priced at 30, three times the success reward. ``step_cost`` may not change
+    on --resume, so the config is for a warm start (--init-from)."""
+    import dataclasses
+
+    from fieldste.learn.trainer import RESUME_CHANGEABLE
+
+    low = load_train_config(str(TRAIN_CONFIG_DIR / "train-step-cost-low-floor.yaml"))
+    high = load_train_config(str(TRAIN_CONFIG_DIR / "train-step-cost-high.yaml"))
+    assert (low.step_cost, high.step_cost) == (0.1, 0.3)
+    assert dataclasses.replace(high, step_cost=0.1) == low
+    assert "step_cost" not in RESUME_CHANGEABLE
+    assert high.step_cost / (1 - high.gamma) == pytest.approx(30.0)
+
+
 def test_the_sac_phase_config_is_the_symmetry_config_at_twice_the_update_ratio():
     """train-sac-phase.yaml repeats train-symmetry.yaml and differs only in ``updates_per_step`` (0.5, not 0.25), so
     the cloning weight reaches its floor after half the env-steps."""
