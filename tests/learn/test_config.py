@@ -163,6 +163,22 @@ def test_the_high_step_cost_config_is_the_low_floor_config_at_three_times_the_co
     assert high.step_cost / (1 - high.gamma) == pytest.approx(30.0)
 
 
+def test_the_no_floor_config_is_the_low_floor_config_without_a_cloning_floor():
+    """train-step-cost-no-floor.yaml repeats train-step-cost-low-floor.yaml and differs only in ``bc_floor`` (0, not
+    0.1), a key that may change on --resume: past the cloning decay the actor loss is pure SAC (eq. 27)."""
+    import dataclasses
+
+    from fieldste.learn.trainer import RESUME_CHANGEABLE
+
+    low = load_train_config(str(TRAIN_CONFIG_DIR / "train-step-cost-low-floor.yaml"))
+    none = load_train_config(str(TRAIN_CONFIG_DIR / "train-step-cost-no-floor.yaml"))
+    assert (low.bc_floor, none.bc_floor) == (0.1, 0.0)
+    assert dataclasses.replace(none, bc_floor=0.1) == low
+    assert "bc_floor" in RESUME_CHANGEABLE
+    assert none.bc_weight_at(10**6) == 0.0
+    assert none.bc_weight_at(0) == pytest.approx(none.bc_weight)
+
+
 def test_the_sac_phase_config_is_the_symmetry_config_at_twice_the_update_ratio():
     """train-sac-phase.yaml repeats train-symmetry.yaml and differs only in ``updates_per_step`` (0.5, not 0.25), so
     the cloning weight reaches its floor after half the env-steps."""
