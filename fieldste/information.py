@@ -118,29 +118,6 @@ def variance_reduction_from_probs(p: np.ndarray, logw: np.ndarray, xy: np.ndarra
     return np.maximum(explained - mean2[:, None], 0.0)
 
 
-def space_aware_cost_from_probs(p: np.ndarray, logw: np.ndarray, xy: np.ndarray, cand_xy: np.ndarray,
-                                step_m: float, stop_std_m: float) -> np.ndarray:
-    """Space-aware infotaxis's expected cost (Loisy & Eloy 2022), on the particle belief: for each candidate next
-    position and each binned reading b, the posterior's mean distance to the source D_b in steps and its spread N_b
-    in cells of the stop rule's size; the cost is sum_b P(b) log2(1 + D_b + N_b / 2) (docs/conventions.md,
-    "Space-aware infotaxis").
-
-    ``p (B, C, Np, M)`` bin probabilities, ``logw (B, Np)``, particle positions ``xy (B, Np, 2)`` (m), candidate
-    positions ``cand_xy (B, C, 2)`` (m), the step k and the stop rule's ``stop_std_m`` s -> ``(B, C)``.
-    N_b = tr Cov_b / s^2: below 1 the filter has converged (sqrt(tr Cov_xy) < s), as one grid cell (2^H = 1) ends
-    the paper's search."""
-    w = np.exp(logw)                                                  # (B, Np)
-    wp = p * w[:, None, :, None]                                      # (B, C, Np, M): w_i P(b | i)
-    pb = wp.sum(axis=2)                                               # (B, C, M)
-    inv = 1.0 / np.maximum(pb, 1e-300)
-    d = np.linalg.norm(xy[:, None, :, :] - cand_xy[:, :, None, :], axis=-1) / float(step_m)   # (B, C, Np) steps
-    mean_d = np.einsum("bcnm,bcn->bcm", wp, d) * inv
-    x = xy / float(stop_std_m)                                        # positions in units of s
-    m = np.einsum("bcnm,bnk->bcmk", wp, x) * inv[..., None]           # (B, C, M, 2)
-    cells = np.maximum(np.einsum("bcnm,bn->bcm", wp, (x ** 2).sum(axis=-1)) * inv - (m ** 2).sum(axis=-1), 0.0)
-    return (pb * np.log2(1.0 + mean_d + cells / 2.0)).sum(axis=-1)
-
-
 def mutual_information(c: np.ndarray, logw: np.ndarray, sensor: SensorConfig, info: InfoConfig) -> np.ndarray:
     """Eq. 19 at each candidate: ``c (B, C, Np)`` predictions, ``logw (B, Np)`` -> ``(B, C)`` nats."""
     p = bin_probabilities(c, bin_edges(c, logw, sensor, info), sensor)

@@ -8,9 +8,6 @@ baselines here and for learned policies (which compute their observation from th
   decision share the bin edges, so their entropies are comparable.
 - Vartaxis (fieldste's): the candidate whose next reading is expected to remove the most position variance
   tr Cov_xy, the quantity the stop rule thresholds (docs/conventions.md, "Vartaxis").
-- Space-aware infotaxis [Loisy & Eloy 2022]: the candidate with the lowest expected log2(1 + D + N / 2), D the
-  posterior's mean distance to the source in steps and N its spread in cells of the stop rule's size
-  (docs/conventions.md, "Space-aware infotaxis").
 Candidates that would leave the area are excluded; ties go to the first candidate (heading 0, then
 counter-clockwise).
 """
@@ -29,7 +26,6 @@ from fieldste.information import (
     bin_probabilities,
     mutual_information_from_probs,
     predictive_entropy_from_probs,
-    space_aware_cost_from_probs,
     subsample,
     variance_reduction_from_probs,
 )
@@ -51,10 +47,9 @@ def candidate_headings(n: int) -> np.ndarray:
     return 2.0 * np.pi * np.arange(n) / n
 
 
-SCORE_NAMES = {"mi": "infotaxis", "entropy": "entrotaxis", "variance": "vartaxis", "space": "sai"}
+SCORE_NAMES = {"mi": "infotaxis", "entropy": "entrotaxis", "variance": "vartaxis"}
 """Score of :class:`InformationPolicy` -> the policy's name: eq. 19's mutual information (infotaxis), the predictive
-entropy (entrotaxis), the expected reduction of the position variance that the stop rule thresholds (vartaxis),
-minus space-aware infotaxis's expected cost (sai)."""
+entropy (entrotaxis), the expected reduction of the position variance that the stop rule thresholds (vartaxis)."""
 
 
 class InformationPolicy:
@@ -88,9 +83,6 @@ class InformationPolicy:
             s = mutual_information_from_probs(p, logw)[0]
         elif self.score == "variance":
             s = variance_reduction_from_probs(p, logw, theta[..., :2])[0]
-        elif self.score == "space":
-            s = -space_aware_cost_from_probs(p, logw, theta[..., :2], cand[ok][None], self.cfg.step_m,
-                                             self.cfg.filter.stop_std_m)[0]
         else:
             s = predictive_entropy_from_probs(p, logw)[0]
         out[ok] = s
@@ -117,7 +109,6 @@ POLICIES: Dict[str, PolicyFactory] = {
     "infotaxis": lambda cfg, **kw: InformationPolicy(cfg, "mi", **kw),
     "entrotaxis": lambda cfg, **kw: InformationPolicy(cfg, "entropy", **kw),
     "vartaxis": lambda cfg, **kw: InformationPolicy(cfg, "variance", **kw),
-    "sai": lambda cfg, **kw: InformationPolicy(cfg, "space", **kw),
     "onnx": _onnx,
 }
 

@@ -12,7 +12,6 @@ from fieldste.information import (
     mutual_information,
     mutual_information_from_probs,
     predictive_entropy,
-    space_aware_cost_from_probs,
     subsample,
     variance_reduction_from_probs,
 )
@@ -172,38 +171,3 @@ def test_bin_edges_are_uniform_in_asinh_of_z_over_z0_up_to_z_sigmas_past_the_qua
         np.testing.assert_allclose(np.diff(u, axis=1), step, rtol=1e-9)
         np.testing.assert_allclose(e[:, -1], q + CFG.info.z_sigmas * sigma_total(q, sensor.sigma_env, beta),
                                    rtol=1e-12)
-
-
-def test_space_aware_cost_of_a_point_belief_is_the_log_of_one_plus_the_distance_in_steps():
-    """A belief at one point has no spread whatever the reading: the cost is log2(1 + D / k)."""
-    rng = np.random.default_rng(7)
-    _, logw = _belief(rng, b=1, c=2, n=50)
-    xy = np.tile([[3.0, 4.0]], (1, 50, 1))
-    cand = np.array([[[0.0, 0.0], [3.0, 2.0]]])                      # 5 m and 2 m from the point
-    c = rng.gamma(0.5, 4.0, (1, 2, 50))
-    p = bin_probabilities(c, bin_edges(c, logw, CFG.sensor, CFG.info), CFG.sensor)
-    got = space_aware_cost_from_probs(p, logw, xy, cand, step_m=0.5, stop_std_m=0.1)[0]
-    np.testing.assert_allclose(got, np.log2(1.0 + np.array([10.0, 4.0])), rtol=1e-12)
-
-
-def test_space_aware_cost_is_the_reading_averaged_cost_of_the_posteriors_distance_and_spread():
-    """sum_b P(b) log2(1 + D_b / k + tr Cov_b / (2 s^2)), each posterior w_i P(b | i) / P(b), computed by hand."""
-    rng = np.random.default_rng(8)
-    _, logw = _belief(rng, b=1, c=1, n=120)
-    xy = rng.uniform(0, 8, (1, 120, 2))
-    cand = np.array([[[2.0, 6.0]]])
-    c = np.where(xy[0, :, 0] < 4, 1.0, 30.0)[None, None] + rng.gamma(0.5, 1.0, (1, 1, 120))
-    p = bin_probabilities(c, bin_edges(c, logw, CFG.sensor, CFG.info), CFG.sensor)[0, 0]   # (N, M)
-    w, k, stop = np.exp(logw[0]), 0.5, 0.1
-    want = 0.0
-    for b in range(p.shape[1]):
-        pb = w @ p[:, b]
-        if pb < 1e-300:
-            continue
-        post = w * p[:, b] / pb
-        d = post @ np.linalg.norm(xy[0] - cand[0, 0], axis=1) / k
-        mean = post @ xy[0]
-        tr = post @ ((xy[0] - mean) ** 2).sum(axis=1)
-        want += pb * np.log2(1.0 + d + tr / (2 * stop**2))
-    got = space_aware_cost_from_probs(p[None, None], logw, xy, cand, step_m=k, stop_std_m=stop)[0, 0]
-    assert got == pytest.approx(want, rel=1e-9)

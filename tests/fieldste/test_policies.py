@@ -1,4 +1,4 @@
-"""Infotaxis, entrotaxis, vartaxis and space-aware infotaxis through the policy interface a learned policy uses."""
+"""Infotaxis and entrotaxis through the policy interface a learned policy uses."""
 
 import numpy as np
 import pytest
@@ -13,7 +13,7 @@ CFG = load_env_config("env1")
 
 
 def test_policies_implement_the_protocol_and_unknown_names_fail():
-    for name in ("infotaxis", "entrotaxis", "vartaxis", "sai"):
+    for name in ("infotaxis", "entrotaxis", "vartaxis"):
         assert isinstance(make_policy(name, CFG), Policy)
         assert make_policy(name, CFG).name == name
     with pytest.raises(ValueError, match="unknown policy 'nope'"):
@@ -31,7 +31,7 @@ def test_candidates_that_leave_the_area_are_excluded():
     assert h in pol.headings[[0, 1, 2, 7]]
 
 
-@pytest.mark.parametrize("name", ["infotaxis", "entrotaxis", "vartaxis", "sai"])
+@pytest.mark.parametrize("name", ["infotaxis", "entrotaxis", "vartaxis"])
 def test_information_search_finds_the_source_on_fixed_seeds(name):
     pol = make_policy(name, CFG)
     results = [run_episode(CFG, sc, pol, filter_rng(0, i)) for i, sc in enumerate(generate_scenarios(CFG, 3, 11))]
