@@ -179,6 +179,24 @@ def test_the_no_floor_config_is_the_low_floor_config_without_a_cloning_floor():
     assert none.bc_weight_at(0) == pytest.approx(none.bc_weight)
 
 
+def test_the_explore_config_is_the_low_floor_config_at_a_target_entropy_of_a_23_degree_std():
+    """train-explore.yaml repeats train-step-cost-low-floor.yaml and differs only in ``target_entropy`` (0.5, not the
+    default -1): a 1-D Gaussian of entropy 0.5 has a std of 0.40 rad, 23 degrees (at -1: 0.089 rad, 5 degrees)."""
+    import dataclasses
+    import math
+
+    low = load_train_config(str(TRAIN_CONFIG_DIR / "train-step-cost-low-floor.yaml"))
+    explore = load_train_config(str(TRAIN_CONFIG_DIR / "train-explore.yaml"))
+    assert (low.target_entropy, explore.target_entropy) == (None, 0.5)
+    assert dataclasses.replace(explore, target_entropy=None) == low
+
+    def std(h):
+        return math.exp(h) / math.sqrt(2 * math.pi * math.e)
+
+    assert math.degrees(std(0.5)) == pytest.approx(23.0, abs=0.5)
+    assert math.degrees(std(-1.0)) == pytest.approx(5.1, abs=0.1)
+
+
 def test_the_sac_phase_config_is_the_symmetry_config_at_twice_the_update_ratio():
     """train-sac-phase.yaml repeats train-symmetry.yaml and differs only in ``updates_per_step`` (0.5, not 0.25), so
     the cloning weight reaches its floor after half the env-steps."""
