@@ -57,7 +57,10 @@ class TrainConfig:
     init_alpha: float = rng_field(0.2, lo=1e-6, hi=100.0, doc="initial temperature")
     curiosity_features: int = rng_field(64, lo=1, hi=4096, doc="size of the curiosity feature phi(s)")
     intrinsic_norm: bool = field(default=True, metadata={"doc": "divide r_i by a running std (EMA)"})
-    intrinsic_norm_momentum: float = rng_field(0.01, lo=0.0, hi=1.0, doc="EMA rate of the intrinsic std")
+    intrinsic_norm_momentum: float = rng_field(0.01, lo=0.0, hi=1.0, doc="EMA rate of the intrinsic std (and mean)")
+    intrinsic_center: bool = field(default=False, metadata={"doc": "subtract r_i's running mean (EMA) before eq. 24, "
+                                                            "so that curiosity ranks transitions without paying for "
+                                                            "a longer episode"})
     updates_per_step: float = rng_field(0.125, lo=0.0, hi=64.0,
                                         doc="gradient updates per env-step (one scenario step); 0.125 = 1 per 8")
     warmup_steps: int = rng_field(5000, lo=0, hi=100_000_000, doc="env-steps of the warm-up policy before the "

@@ -123,19 +123,28 @@ class Curiosity(nn.Module):
 
     The encoder is trained by the inverse loss only: the forward loss sees detached features, so it cannot
     shrink phi to make every state predictable (docs/conventions.md). The intrinsic reward (eq. 17) is the
-    forward prediction error per transition, optionally divided by a running (EMA) standard deviation, which is a
-    buffer of this module so it travels in the checkpoint.
+    forward prediction error per transition, optionally less its running (EMA) mean (``center``) and divided by a
+    running (EMA) RMS (``normalise``); both statistics are buffers of this module, so they travel in the checkpoint.
     """
 
     def __init__(self, obs_size: int, n_features: int = 64, hidden1: int = 256, hidden2: int = 64,
-                 normalise: bool = True, momentum: float = 0.01):
+                 normalise: bool = True, momentum: float = 0.01, center: bool = False):
         super().__init__()
         self.encoder = nn.Sequential(nn.Linear(obs_size, hidden1), nn.ReLU(), nn.Linear(hidden1, n_features))
         self.inverse = mlp(2 * n_features, hidden1, hidden2, 2)
         self.forward_net = mlp(n_features + 2, hidden1, hidden2, n_features)
-        self.normalise, self.momentum = normalise, momentum
+        self.normalise, self.momentum, self.center = normalise, momentum, center
         self.register_buffer("r_var", torch.ones(()))
         self.register_buffer("r_count", torch.zeros(()))
+        self.register_buffer("r_mean", torch.zeros(()))
+        self.register_buffer("r_mean_count", torch.zeros(()))
+
+    def load_state_dict(self, state_dict, strict: bool = True, assign: bool = False):
+        """As nn.Module's; a state from before the running mean existed (no ``r_mean``) starts the mean afresh."""
+        state_dict = dict(state_dict)
+        if "r_mean" not in state_dict:
+            state_dict["r_mean"], state_dict["r_mean_count"] = torch.zeros(()), torch.zeros(())
+        return super().load_state_dict(state_dict, strict=strict, assign=assign)
 
     def losses(self, obs: torch.Tensor, action: torch.Tensor, next_obs: torch.Tensor):
         """(L_inv, L_fwd, per-sample forward error): eq. 15 on (cos h, sin h), eq. 16 on detached features."""
@@ -153,9 +162,20 @@ class Curiosity(nn.Module):
 
     @torch.no_grad()
     def scale(self, raw: torch.Tensor, update_stats: bool = False) -> torch.Tensor:
-        """The reward eq. 24 uses: ``raw`` divided by the running RMS (EMA of the minibatch mean of raw^2)."""
+        """The reward eq. 24 uses: ``raw``, less the running mean (EMA of the minibatch mean of raw) when
+        ``center``, divided by the running RMS (EMA of the minibatch mean of raw^2) when ``normalise``."""
+        out = raw
+        if self.center:
+            if update_stats:
+                first = raw.mean()
+                if self.r_mean_count.item() == 0:
+                    self.r_mean.copy_(first)
+                else:
+                    self.r_mean.mul_(1.0 - self.momentum).add_(self.momentum * first)
+                self.r_mean_count.add_(1)
+            out = raw - self.r_mean
         if not self.normalise:
-            return raw
+            return out
         if update_stats:
             second = raw.pow(2).mean()  # the scale of the reward, not its spread around a mean
             if self.r_count.item() == 0:
@@ -163,7 +183,7 @@ class Curiosity(nn.Module):
             else:
                 self.r_var.mul_(1.0 - self.momentum).add_(self.momentum * second)
             self.r_count.add_(1)
-        return raw / torch.sqrt(self.r_var + 1e-8)
+        return out / torch.sqrt(self.r_var + 1e-8)
 
     @torch.no_grad()
     def intrinsic_reward(self, obs: torch.Tensor, action: torch.Tensor, next_obs: torch.Tensor,

@@ -81,7 +81,7 @@ class Agent:
         self.curiosity_opt = None
         if curiosity:
             self.curiosity = Curiosity(obs_size, cfg.curiosity_features, cfg.hidden1, cfg.hidden2,
-                                       cfg.intrinsic_norm, cfg.intrinsic_norm_momentum)
+                                       cfg.intrinsic_norm, cfg.intrinsic_norm_momentum, cfg.intrinsic_center)
             self.curiosity_opt = _adam(self.curiosity.parameters(), cfg.curiosity_lr)
         self.n_updates = 0
 

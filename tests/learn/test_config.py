@@ -207,3 +207,25 @@ def test_the_sac_phase_config_is_the_symmetry_config_at_twice_the_update_ratio()
     assert (sym.updates_per_step, sac.updates_per_step) == (0.25, 0.5)
     assert dataclasses.replace(sac, updates_per_step=0.25) == sym
     assert sac.bc_weight_at(180_000) == sac.bc_floor == 0.5
+
+
+def test_the_centred_config_is_the_low_floor_config_with_the_intrinsic_reward_less_its_mean():
+    """train-centred.yaml repeats train-step-cost-low-floor.yaml and differs only in ``intrinsic_center``: in the
+    low-floor run curiosity paid eta x 0.156 = 0.39 per step against the 0.1 step cost (docs/conventions.md)."""
+    import dataclasses
+
+    low = load_train_config(str(TRAIN_CONFIG_DIR / "train-step-cost-low-floor.yaml"))
+    centred = load_train_config(str(TRAIN_CONFIG_DIR / "train-centred.yaml"))
+    assert (low.intrinsic_center, centred.intrinsic_center) == (False, True)
+    assert dataclasses.replace(centred, intrinsic_center=False) == low
+    assert low.step_cost == 0.1 and low.eta == 2.5 and not low.intrinsic_norm
+
+
+def test_the_centred_explore_config_is_the_centred_config_at_the_explore_configs_target_entropy():
+    import dataclasses
+
+    centred = load_train_config(str(TRAIN_CONFIG_DIR / "train-centred.yaml"))
+    explore = load_train_config(str(TRAIN_CONFIG_DIR / "train-explore.yaml"))
+    both = load_train_config(str(TRAIN_CONFIG_DIR / "train-centred-explore.yaml"))
+    assert dataclasses.replace(both, target_entropy=None) == centred
+    assert dataclasses.replace(both, intrinsic_center=False) == explore

@@ -128,6 +128,36 @@ def test_intrinsic_reward_is_normalised_by_a_running_rms():
     assert float(cur.r_count) == 1.0
 
 
+def test_a_centred_intrinsic_reward_is_the_error_less_its_running_mean():
+    """``intrinsic_center``: eq. 17's error less the EMA of the minibatch means (the first minibatch sets it), so the
+    reward averages zero and pays nothing for a longer episode; a state saved before the mean existed loads."""
+    cur = Curiosity(6, n_features=8, hidden1=32, hidden2=16, normalise=False, momentum=0.5, center=True)
+    obs, act, nxt = (torch.from_numpy(x) for x in _transitions())
+    raw, used = cur.intrinsic_reward(obs, act, nxt, update_stats=True)
+    assert torch.allclose(used, raw - raw.mean())
+    assert abs(float(used.mean())) < 1e-6
+    half = slice(0, obs.shape[0] // 2)
+    raw2, used2 = cur.intrinsic_reward(obs[half], act[half], nxt[half], update_stats=True)
+    mean = 0.5 * raw.mean() + 0.5 * raw2.mean()
+    assert torch.allclose(used2, raw2 - mean)
+    _, frozen = cur.intrinsic_reward(obs, act, nxt)  # without update_stats the mean stays
+    assert torch.allclose(frozen, raw - mean)
+
+    old = {k: v for k, v in cur.state_dict().items() if not k.startswith("r_mean")}
+    fresh = Curiosity(6, n_features=8, hidden1=32, hidden2=16, normalise=False, center=True)
+    fresh.load_state_dict(old)
+    assert float(fresh.r_mean_count) == 0.0
+    _, used3 = fresh.intrinsic_reward(obs, act, nxt, update_stats=True)
+    assert torch.allclose(used3, raw - raw.mean())
+
+
+def test_the_centred_and_normalised_reward_divides_the_centred_error_by_the_rms():
+    cur = Curiosity(6, n_features=8, hidden1=32, hidden2=16, normalise=True, momentum=0.5, center=True)
+    obs, act, nxt = (torch.from_numpy(x) for x in _transitions())
+    raw, used = cur.intrinsic_reward(obs, act, nxt, update_stats=True)
+    assert torch.allclose(used, (raw - raw.mean()) / torch.sqrt(raw.pow(2).mean() + 1e-8))
+
+
 def test_wrapped_heading_log_prob_is_the_gaussian_on_the_heading():
     """``wrapped``: h = atan2(m) + sigma eps, a = (cos h, sin h); log pi is N(h; atan2(m), sigma) (the wrap is
     negligible under the sigma clamp), and the deterministic action is the unit vector of the mean heading."""
