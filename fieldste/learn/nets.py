@@ -167,23 +167,22 @@ class Curiosity(nn.Module):
         out = raw
         if self.center:
             if update_stats:
-                first = raw.mean()
-                if self.r_mean_count.item() == 0:
-                    self.r_mean.copy_(first)
-                else:
-                    self.r_mean.mul_(1.0 - self.momentum).add_(self.momentum * first)
-                self.r_mean_count.add_(1)
+                self._ema(self.r_mean, self.r_mean_count, raw.mean())
             out = raw - self.r_mean
         if not self.normalise:
             return out
         if update_stats:
-            second = raw.pow(2).mean()  # the scale of the reward, not its spread around a mean
-            if self.r_count.item() == 0:
-                self.r_var.copy_(second)
-            else:
-                self.r_var.mul_(1.0 - self.momentum).add_(self.momentum * second)
-            self.r_count.add_(1)
+            # the scale of the reward, not its spread around a mean
+            self._ema(self.r_var, self.r_count, raw.pow(2).mean())
         return out / torch.sqrt(self.r_var + 1e-8)
+
+    def _ema(self, stat: torch.Tensor, count: torch.Tensor, value: torch.Tensor) -> None:
+        """``stat`` <- its EMA with ``value`` at ``momentum`` (the first value sets it); ``count`` += 1."""
+        if count.item() == 0:
+            stat.copy_(value)
+        else:
+            stat.mul_(1.0 - self.momentum).add_(self.momentum * value)
+        count.add_(1)
 
     @torch.no_grad()
     def intrinsic_reward(self, obs: torch.Tensor, action: torch.Tensor, next_obs: torch.Tensor,
