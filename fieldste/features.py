@@ -32,11 +32,13 @@ from typing import Optional, Tuple
 
 import numpy as np
 
+from fieldste import kernels
 from fieldste.config import EnvConfig
 from fieldste.episode import next_position
 from fieldste.filter import predict, prior_bounds, row_rngs
 from fieldste.information import subsample
-from fieldste.numerics import logsumexp
+from fieldste.numerics import logsumexp, weighted_choice
+from fieldste.plume import concentration_constants
 from fieldste.policies import candidate_headings
 
 _DIM = 3
@@ -93,12 +95,17 @@ def lookahead_features(theta: np.ndarray, logw: np.ndarray, position_xy: np.ndar
     s = cfg.sensor
     heads = candidate_headings(LOOKAHEAD_HEADINGS)
     cand = next_position(np.asarray(position_xy, float)[:, None, :], heads[None, :], cfg.step_m)   # (B, 8, 2)
-    c = predict(theta, cand, plume)                                                                # (B, 8, n)
-    w = np.exp(logw - logsumexp(logw, axis=1, keepdims=True))[:, None, :]
-    wc = w * c
-    mean = wc.sum(axis=-1)
-    wc *= c
-    second = wc.sum(axis=-1)                                                                      # E_w[c^2]
+    w = np.exp(logw - logsumexp(logw, axis=1, keepdims=True))
+    if kernels.active():
+        mean, second = kernels.lookahead_moments(
+            np.ascontiguousarray(theta, dtype=float), w, np.ascontiguousarray(cand),
+            concentration_constants(plume.tau_s, plume.D_m2_s, plume.V_m_s, plume.chi_rad))
+    else:
+        c = predict(theta, cand, plume)                                                            # (B, 8, n)
+        wc = w[:, None, :] * c
+        mean = wc.sum(axis=-1)
+        wc *= c
+        second = wc.sum(axis=-1)                                                                  # E_w[c^2]
     var = np.maximum(second - mean * mean, 0.0)
     noise = s.sigma_env ** 2 + s.beta ** 2 * second
     return np.concatenate([np.log1p(mean / s.sigma_env), 0.5 * np.log1p(var / noise)], axis=1)
@@ -125,13 +132,13 @@ def _kmeanspp(u: np.ndarray, w: np.ndarray, k: int, ridge: float, rng) -> Mixtur
     b, n, _ = u.shape
     rows = np.arange(b)
     rngs = row_rngs(rng, b)
-    first = np.array([g.choice(n, p=wi / wi.sum()) for g, wi in zip(rngs, w)])
+    first = np.array([weighted_choice(g, wi / wi.sum()) for g, wi in zip(rngs, w)])
     centres = [u[rows, first]]
     d2 = ((u - centres[0][:, None]) ** 2).sum(-1)
     for _ in range(1, k):
         p = w * d2 + 1e-300
         p /= p.sum(axis=1, keepdims=True)
-        nxt = np.array([g.choice(n, p=pi) for g, pi in zip(rngs, p)])
+        nxt = np.array([weighted_choice(g, pi) for g, pi in zip(rngs, p)])
         centres.append(u[rows, nxt])
         d2 = np.minimum(d2, ((u - centres[-1][:, None]) ** 2).sum(-1))
     means = np.stack(centres, axis=1)
@@ -161,9 +168,15 @@ def _log_gauss(ut: np.ndarray, mix: Mixture, dev: Optional[np.ndarray] = None) -
     return out
 
 
+COLLAPSED_MASS = 1e-4
+"""A component whose responsibility mass falls below this after an EM iteration is re-seeded."""
+
+
 def em(u: np.ndarray, w: np.ndarray, mix: Mixture, iterations: int, ridge: float, rng=None) -> Mixture:
     """Weighted EM on ``u (B, N, 3)`` with weights ``w (B, N)`` (rows sum to one), from ``mix``. ``rng`` (one
     Generator, one per row, or None for a deterministic re-seed) draws re-seeded components."""
+    if kernels.active():
+        return _em_compiled(u, w, mix, iterations, ridge, rng)
     ut = np.ascontiguousarray(u.transpose(0, 2, 1))                            # (B, 3, N)
     eye = np.eye(_DIM) * ridge
     d = None                                           # deviations from mix.means, kept from the last M-step
@@ -182,10 +195,27 @@ def em(u: np.ndarray, w: np.ndarray, mix: Mixture, iterations: int, ridge: float
         covs /= safe[..., None, None]
         covs += eye
         mix = Mixture(nk / nk.sum(axis=1, keepdims=True), means, covs)
-        collapsed = nk < 1e-4
+        collapsed = nk < COLLAPSED_MASS
         if collapsed.any():
             _reseed(u, w, mix, collapsed, ridge, rng)
             d = None                                   # re-seeded means: deviations computed afresh
+    return mix
+
+
+def _em_compiled(u: np.ndarray, w: np.ndarray, mix: Mixture, iterations: int, ridge: float, rng) -> Mixture:
+    """:func:`em` with each iteration in :func:`fieldste.kernels.em_step` (equal to rounding); collapsed components
+    are re-seeded here, as in :func:`em`, from the same random streams."""
+    u = np.ascontiguousarray(u, dtype=float)
+    w = np.ascontiguousarray(w, dtype=float)
+    while iterations > 0:
+        weights, means, covs, nk, done = kernels.em_steps(
+            u, w, np.ascontiguousarray(mix.weights), np.ascontiguousarray(mix.means), np.ascontiguousarray(mix.covs),
+            float(ridge), iterations, COLLAPSED_MASS)
+        iterations -= done
+        mix = Mixture(weights, means, covs)
+        collapsed = nk < COLLAPSED_MASS
+        if collapsed.any():
+            _reseed(u, w, mix, collapsed, ridge, rng)
     return mix
 
 
@@ -196,7 +226,7 @@ def _reseed(u, w, mix: Mixture, collapsed: np.ndarray, ridge: float, rng) -> Non
         d2 = ((u[bi][:, None, :] - mix.means[bi][None]) ** 2).sum(-1).min(axis=1)
         p = w[bi] * d2 + 1e-300
         g = rngs[bi]
-        j = int(np.argmax(p)) if g is None else int(g.choice(len(p), p=p / p.sum()))
+        j = int(np.argmax(p)) if g is None else weighted_choice(g, p / p.sum())
         mix.means[bi, ki] = u[bi, j]
         mix.covs[bi, ki] = np.eye(_DIM) * max(ridge, 1e-3)
         mix.weights[bi, ki] = 1e-3

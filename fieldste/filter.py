@@ -23,9 +23,10 @@ from typing import List, Optional, Tuple
 
 import numpy as np
 
+from fieldste import kernels
 from fieldste.config import EnvConfig, SensorConfig
 from fieldste.numerics import logsumexp
-from fieldste.plume import concentration
+from fieldste.plume import concentration, concentration_constants
 from fieldste.sensor import max_log_likelihood, sensor_log_likelihood
 
 
@@ -313,6 +314,8 @@ def mcmc_move(state: FilterState, rows: np.ndarray, plume: PlumeParams, cfg: Env
     if fc.mcmc_steps == 0:
         return moves
     rngs = row_rngs(rng, len(rows))
+    if kernels.active() and cfg.sensor.model == "gaussian":
+        return _mcmc_move_compiled(state, np.asarray(rows), plume, cfg, rngs, partial_ll, partial_temp)
     for j, b in enumerate(rows):
         g = rngs[j]
         theta = state.theta[b]
@@ -361,6 +364,68 @@ ADAPT_RANGE = (0.1, 4.0)
 """Bounds on a row's adaptive proposal-scale factor (times ``mcmc_scale`` x the particle covariance)."""
 
 
+def wind_constants(hist: np.ndarray, plume: PlumeParams) -> np.ndarray:
+    """``(B, T, 5)``: :func:`fieldste.plume.concentration_constants` of each measurement of ``hist (B, T, W)``,
+    from the reading's own wind in a history of 5 columns, else from the plume's."""
+    b, t = hist.shape[:2]
+    if hist.shape[2] == 5:
+        v, chi = hist[:, :, 3], hist[:, :, 4]
+    else:
+        v, chi = plume.V_m_s[:, None], plume.chi_rad[:, None]
+    return np.ascontiguousarray(np.broadcast_to(
+        concentration_constants(plume.tau_s[:, None], plume.D_m2_s[:, None], v, chi), (b, t, 5)))
+
+
+def _mcmc_move_compiled(state: FilterState, rows: np.ndarray, plume: PlumeParams, cfg: EnvConfig, rngs,
+                        partial_ll: Optional[np.ndarray], partial_temp: Optional[np.ndarray]) -> np.ndarray:
+    """:func:`mcmc_move` on :func:`fieldste.kernels.mh_sweep`: the same sweeps, random numbers (each row's
+    standard normals, then its uniforms, sweep after sweep) and accepted moves as the numpy loop. Rows that share a
+    Generator are moved one after the other (the numpy loop's draw order); rows with their own streams sweep
+    together, one kernel call per sweep."""
+    fc = cfg.filter
+    n = state.n_particles
+    moves = np.zeros(len(rows))
+    if len({id(g) for g in rngs}) < len(rngs):
+        for j in range(len(rows)):
+            sub = None if partial_ll is None else partial_ll[j:j + 1]
+            tmp = None if partial_temp is None else partial_temp[j:j + 1]
+            moves[j] = _mcmc_move_compiled(state, rows[j:j + 1], plume, cfg, [rngs[j]], sub, tmp)[0]
+        return moves
+    lo, hi = prior_bounds(cfg)
+    has_last = partial_ll is not None
+    ll_last = partial_ll if has_last else np.zeros((len(rows), n))
+    temp = np.asarray(partial_temp, float) if has_last else np.zeros(len(rows))
+    wind = wind_constants(state.hist[:, :int(state.n_meas[rows].max())], plume)
+    chol = [proposal_cholesky(state.theta[b], state.logw[b], cfg) for b in rows]
+    s = cfg.sensor
+    top = max_loglik_term(s)
+    accepted = np.zeros(len(rows))
+    sweeps = np.zeros(len(rows), np.int64)
+    while True:
+        act = np.nonzero((sweeps < fc.mcmc_max_steps)
+                         & ((sweeps < fc.mcmc_steps) | (accepted < fc.mcmc_target_moves * n)))[0]
+        if act.size == 0:
+            break
+        scale = state.mcmc_adapt[rows[act]]
+        prop = np.empty((act.size, n, 3))
+        logu = np.empty((act.size, n))
+        for r, j in enumerate(act):
+            g = rngs[j]
+            prop[r] = state.theta[rows[j]] + g.standard_normal((n, 3)) @ (chol[j].T * np.sqrt(scale[r]))
+            logu[r] = np.log(g.random(n))
+        ll_act = np.ascontiguousarray(ll_last[act])
+        n_acc = kernels.mh_sweep(state.theta, state.loglik, rows[act], prop, logu, ll_act, temp[act],
+                                 state.n_meas, has_last, state.hist, wind, lo, hi, s.sigma_env ** 2, s.beta,
+                                 s.clip_at_zero, top, HISTORY_BLOCK)
+        ll_last[act] = ll_act
+        sweeps[act] += 1
+        accepted[act] += n_acc
+        state.mcmc_adapt[rows[act]] = np.clip(scale * np.exp(2.0 * (n_acc / n - fc.mcmc_target_rate)),
+                                              ADAPT_RANGE[0], ADAPT_RANGE[1])
+    moves[:] = accepted / (sweeps * n)
+    return moves
+
+
 def _resample(state: FilterState, rows: np.ndarray, rng,
               extra: Optional[np.ndarray] = None) -> None:
     """Systematic resampling of ``rows`` (in place); ``extra (R, Np)`` per-particle values follow their particles."""
@@ -374,8 +439,11 @@ def _resample(state: FilterState, rows: np.ndarray, rng,
 
 
 def _count_distinct(state: FilterState, rows: np.ndarray) -> None:
-    for b in rows:
-        state.n_distinct[b] = len(np.unique(state.theta[b, :, 0]))
+    """Distinct particles (by x_s) of each of ``rows``, all rows at once: the changes along each sorted row."""
+    if len(rows) == 0:
+        return
+    x = np.sort(state.theta[rows, :, 0], axis=1)
+    state.n_distinct[rows] = 1 + np.count_nonzero(x[:, 1:] != x[:, :-1], axis=1)
 
 
 def resample_move(state: FilterState, plume: PlumeParams, cfg: EnvConfig, rng,

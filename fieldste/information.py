@@ -19,6 +19,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.special import ndtr
 
+from fieldste import kernels
 from fieldste.config import InfoConfig, SensorConfig
 from fieldste.sensor import sigma_total
 
@@ -118,13 +119,26 @@ def variance_reduction_from_probs(p: np.ndarray, logw: np.ndarray, xy: np.ndarra
     return np.maximum(explained - mean2[:, None], 0.0)
 
 
+def _compiled(c: np.ndarray, logw: np.ndarray, sensor: SensorConfig, info: InfoConfig):
+    """``(mi, h_pred)`` from :func:`fieldste.kernels.binned_information` on this module's bin edges."""
+    c = np.ascontiguousarray(c, dtype=float)
+    edges = np.ascontiguousarray(bin_edges(c, logw, sensor, info))
+    return kernels.binned_information(c, np.ascontiguousarray(logw, dtype=float), edges, float(sensor.sigma_env),
+                                      float(sensor.beta), kernels.NDTR_UPPER_ONE)
+
+
 def mutual_information(c: np.ndarray, logw: np.ndarray, sensor: SensorConfig, info: InfoConfig) -> np.ndarray:
-    """Eq. 19 at each candidate: ``c (B, C, Np)`` predictions, ``logw (B, Np)`` -> ``(B, C)`` nats."""
+    """Eq. 19 at each candidate: ``c (B, C, Np)`` predictions, ``logw (B, Np)`` -> ``(B, C)`` nats (compiled when
+    :mod:`fieldste.kernels` is active; equal to rounding)."""
+    if kernels.active():
+        return _compiled(c, logw, sensor, info)[0]
     p = bin_probabilities(c, bin_edges(c, logw, sensor, info), sensor)
     return mutual_information_from_probs(p, logw)
 
 
 def predictive_entropy(c: np.ndarray, logw: np.ndarray, sensor: SensorConfig, info: InfoConfig) -> np.ndarray:
     """Entropy of the predictive distribution of the binned reading at each candidate -> ``(B, C)`` nats."""
+    if kernels.active():
+        return _compiled(c, logw, sensor, info)[1]
     p = bin_probabilities(c, bin_edges(c, logw, sensor, info), sensor)
     return predictive_entropy_from_probs(p, logw)

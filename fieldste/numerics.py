@@ -20,3 +20,12 @@ def logsumexp(a: np.ndarray, axis: int = -1, keepdims: bool = False) -> np.ndarr
     out = np.log(e.sum(axis=axis, keepdims=True))
     out += m
     return out if keepdims else np.squeeze(out, axis=axis)
+
+
+def weighted_choice(rng: np.random.Generator, p: np.ndarray) -> int:
+    """``rng.choice(len(p), p=p)`` for probabilities ``p`` that sum to one: the same index from the same single
+    ``rng.random()`` draw (NumPy's algorithm: the normalised cumulative sum, searched to the right), without
+    ``choice``'s argument checks, which cost twice the draw (a test pins it to ``choice``)."""
+    cdf = np.cumsum(p)
+    cdf /= cdf[-1]
+    return int(cdf.searchsorted(rng.random(), side="right"))

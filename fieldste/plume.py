@@ -34,3 +34,18 @@ def concentration(x_m, y_m, xs_m, ys_m, q_mg_s, tau_s, D_m2_s, V_m_s, chi_rad):
     lam = plume_length_scale(tau_s, D_m2_s, V_m_s)
     adv = (np.asarray(V_m_s) / (2.0 * np.asarray(D_m2_s))) * (dx * np.sin(chi_rad) - dy * np.cos(chi_rad))
     return np.asarray(q_mg_s) / (4.0 * np.pi * np.asarray(D_m2_s) * dist) * np.exp(adv - dist / lam)
+
+
+def concentration_constants(tau_s, D_m2_s, V_m_s, chi_rad) -> np.ndarray:
+    """``(..., 5)``: the factors of eq. 1 that depend on the plume alone, in the order the compiled kernels
+    (:mod:`fieldste.kernels`) take them: lambda (eq. 2), V / (2 D), 4 pi D, sin chi, cos chi; each computed as
+    :func:`concentration` computes it."""
+    tau_s, D_m2_s, V_m_s, chi_rad = np.broadcast_arrays(*(np.asarray(a, dtype=float)
+                                                          for a in (tau_s, D_m2_s, V_m_s, chi_rad)))
+    out = np.empty(D_m2_s.shape + (5,))
+    out[..., 0] = plume_length_scale(tau_s, D_m2_s, V_m_s)
+    out[..., 1] = V_m_s / (2.0 * D_m2_s)
+    out[..., 2] = 4.0 * np.pi * D_m2_s
+    out[..., 3] = np.sin(chi_rad)
+    out[..., 4] = np.cos(chi_rad)
+    return out

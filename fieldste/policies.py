@@ -24,8 +24,8 @@ from fieldste.filter import ParticleFilter, predict
 from fieldste.information import (
     bin_edges,
     bin_probabilities,
-    mutual_information_from_probs,
-    predictive_entropy_from_probs,
+    mutual_information,
+    predictive_entropy,
     subsample,
     variance_reduction_from_probs,
 )
@@ -78,13 +78,13 @@ class InformationPolicy:
             return out
         theta, logw = subsample(pf.state.theta, pf.state.logw, self.cfg.info.n_particles)
         c = predict(theta, cand[ok][None], pf.plume)
-        p = bin_probabilities(c, bin_edges(c, logw, self.cfg.sensor, self.cfg.info), self.cfg.sensor)
         if self.score == "mi":
-            s = mutual_information_from_probs(p, logw)[0]
-        elif self.score == "variance":
-            s = variance_reduction_from_probs(p, logw, theta[..., :2])[0]
+            s = mutual_information(c, logw, self.cfg.sensor, self.cfg.info)[0]
+        elif self.score == "entropy":
+            s = predictive_entropy(c, logw, self.cfg.sensor, self.cfg.info)[0]
         else:
-            s = predictive_entropy_from_probs(p, logw)[0]
+            p = bin_probabilities(c, bin_edges(c, logw, self.cfg.sensor, self.cfg.info), self.cfg.sensor)
+            s = variance_reduction_from_probs(p, logw, theta[..., :2])[0]
         out[ok] = s
         return out
 
