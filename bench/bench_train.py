@@ -89,6 +89,68 @@ def training_speed(env: str, cfg: TrainConfig, seconds: float) -> dict:
     return out
 
 
+RECIPE_RUN = r"""
+import json, sys, tempfile, dataclasses
+from pathlib import Path
+sys.path.insert(0, sys.argv[1])
+from fieldste.learn.config import load_train_config
+from fieldste.learn.trainer import Trainer
+cfg = load_train_config(sys.argv[3])
+over = json.loads(sys.argv[6])
+cfg = dataclasses.replace(cfg, **over)
+with tempfile.TemporaryDirectory() as d:
+    res = Trainer(sys.argv[2], sys.argv[4], 10**9, 0, Path(d) / "run", cfg, max_minutes=float(sys.argv[5]) / 60.0,
+                  log=lambda s: None).run()
+    text = (Path(d) / "run" / "metrics.csv").read_text()
+print(json.dumps({"episodes": res.episodes, "env_steps": res.env_steps, "updates": res.updates,
+                  "wall_s": res.wall_s, "metrics_csv": text}))
+"""
+
+
+def speed_after_warmup(metrics_csv: str) -> dict:
+    """env-steps/s, updates/s and episodes/s between the first and the last metrics row that have updates."""
+    rows = [r.split(",") for r in metrics_csv.splitlines()]
+    head, body = rows[0], rows[1:]
+    col = {k: i for i, k in enumerate(head)}
+    post = [r for r in body if int(r[col["updates"]]) > 0]
+    if len(post) < 2:
+        return {}
+    a, b = post[0], post[-1]
+    dt = float(b[col["wall_s"]]) - float(a[col["wall_s"]])
+    d = {k: int(b[col[k]]) - int(a[col[k]]) for k in ("env_steps", "updates", "episodes")}
+    return {"env_steps_per_s": d["env_steps"] / dt, "updates_per_s": d["updates"] / dt,
+            "episodes_per_s": d["episodes"] / dt, "rows": len(post), "window_s": dt}
+
+
+def recipe_speed(code: Path, env: str, config: Path, variant: str, seconds: float, overrides: dict) -> dict:
+    """A real two-process training run of the code in folder ``code`` on ``config`` (with ``overrides``) for
+    ``seconds``, in a fresh interpreter; its speed after the warm-up."""
+    import subprocess
+    out = subprocess.run([sys.executable, "-c", RECIPE_RUN, str(code), env, str(config), variant, str(seconds),
+                          json.dumps(overrides)], check=True, capture_output=True, text=True, cwd=str(code))
+    res = json.loads(out.stdout.strip().splitlines()[-1])
+    res.update(speed_after_warmup(res.pop("metrics_csv")))
+    return res
+
+
+def old_vs_new(args) -> dict:
+    """The recipe's training speed of the code at ``--old`` (a checkout of the old commit) and of this code, one
+    after the other, each ``--repeat-runs`` times interleaved; medians and their ratio."""
+    here = Path(__file__).resolve().parents[1]
+    over = {"warmup_steps": args.warmup, "log_every_episodes": args.log_every, "checkpoint_minutes": 1e5}
+    runs = {"old": [], "new": []}
+    for _ in range(args.repeat_runs):
+        for name, code in (("old", Path(args.old)), ("new", here)):
+            r = recipe_speed(code, args.env, Path(args.recipe).resolve(), args.variant, args.seconds, over)
+            print(f"  {name}: {r.get('env_steps_per_s', float('nan')):.1f} env-steps/s, "
+                  f"{r.get('updates_per_s', float('nan')):.1f} updates/s ({r['env_steps']} env-steps, "
+                  f"{r['updates']} updates)", flush=True)
+            runs[name].append(r)
+    med = {k: statistics.median(r.get("env_steps_per_s", float("nan")) for r in v) for k, v in runs.items()}
+    return {"recipe": str(args.recipe), "old_code": str(args.old), "overrides": over, "seconds": args.seconds,
+            "runs": runs, "median_env_steps_per_s": med, "ratio": med["new"] / med["old"]}
+
+
 def compare(args) -> list:
     import subprocess
     out = []
@@ -137,8 +199,27 @@ def main(argv=None) -> int:
     p.add_argument("--eval-episodes", type=int, default=100)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--runs", default="runs/bench_train")
+    p.add_argument("--recipe", default=None, help="old-vs-new mode: the training config to time (e.g. "
+                   "fieldste/configs/train-sac-phase.yaml)")
+    p.add_argument("--old", default=None, help="old-vs-new mode: a checkout of the old code (git worktree add DIR REV)")
+    p.add_argument("--repeat-runs", type=int, default=1, help="old-vs-new mode: interleaved runs of each")
+    p.add_argument("--log-every", type=int, default=8, help="old-vs-new mode: episodes per metrics row")
     args = p.parse_args(argv)
     torch.set_num_threads(1)
+    if args.recipe:
+        if not args.old:
+            p.error("--recipe needs --old DIR (a checkout of the old code)")
+        args.warmup = args.warmup if args.warmup != 5000 else 2048
+        res = old_vs_new(args)
+        res.update(machine=platform.machine(), python=platform.python_version(), torch=torch.__version__,
+                   cpus=os.cpu_count())
+        m = res["median_env_steps_per_s"]
+        print(f"{args.recipe} on {args.env}, {args.seconds:g} s each, warm-up {args.warmup} env-steps: "
+              f"old {m['old']:.1f}, new {m['new']:.1f} env-steps/s after the warm-up, ratio {res['ratio']:.2f} x")
+        if args.json:
+            Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+            Path(args.json).write_text(json.dumps(res, indent=1) + "\n")
+        return 0
     info = {"machine": platform.machine(), "python": platform.python_version(), "torch": torch.__version__,
             "cpus": os.cpu_count(), "env": args.env, "envs": args.envs, "n_particles": args.n_particles}
     if args.compare:

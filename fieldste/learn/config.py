@@ -94,6 +94,9 @@ class TrainConfig:
                                                          "3: the belief's one-step prediction along 8 headings)"})
     envs: int = rng_field(16, lo=1, hi=4096, doc="parallel scenarios B of the batched env")
     chunk_steps: int = rng_field(8, lo=1, hi=100_000, doc="batch steps the collector sends per exchange")
+    learner_threads: int = rng_field(2, lo=1, hi=2, doc="threads of the learner process: 2 runs each update's "
+                                     "curiosity, augmentation and cloning halves beside its actor-critic half (the "
+                                     "same result as 1, bit for bit; fieldste.learn.learner)")
     checkpoint_minutes: float = rng_field(5.0, lo=0.0, hi=1e6, doc="wall-clock period of checkpoints")
     log_every_episodes: int = rng_field(100, lo=1, hi=10_000_000, doc="one metrics CSV row per this many episodes")
     progress_seconds: float = rng_field(10.0, lo=0.0, hi=1e6, doc="period of the progress line")

@@ -13,6 +13,7 @@ representation, so -pi and +pi are the same action for the inverse loss of eq. 1
 from __future__ import annotations
 
 import math
+from typing import Optional
 
 import torch
 from torch import nn
@@ -72,16 +73,22 @@ class Actor(nn.Module):
         log_std = torch.clamp(self.log_std(h), LOG_STD_MIN, hi)
         return self.mean(h), log_std
 
-    def sample(self, obs: torch.Tensor):
+    def noise_shape(self, n: int):
+        """Shape of the standard normal noise :meth:`sample` uses for ``n`` observations."""
+        return (n, 1 if self.kind == "wrapped" else self.action_dim)
+
+    def sample(self, obs: torch.Tensor, noise: Optional[torch.Tensor] = None):
+        """(action, log-prob, deterministic action); ``noise`` is the standard normal draw (shape
+        :meth:`noise_shape`), from torch's global generator when not given."""
         mean, log_std = self.dist_params(obs)
         std = log_std.exp()
         if self.kind == "wrapped":
-            eps = torch.randn_like(log_std)
+            eps = torch.randn_like(log_std) if noise is None else noise
             mu = torch.atan2(mean[:, 1:2], mean[:, 0:1])
             h = mu + std * eps
             log_prob = (-0.5 * eps.pow(2) - log_std - 0.5 * math.log(2 * math.pi)).sum(-1)
             return torch.cat([torch.cos(h), torch.sin(h)], -1), log_prob, self._unit(mean)
-        eps = torch.randn_like(mean)
+        eps = torch.randn_like(mean) if noise is None else noise
         u = mean + std * eps
         # log N(u; mean, std) - log |d a / d u|, with log(1 - tanh(u)^2) = 2 (log 2 - u - softplus(-2 u))
         log_prob = (-0.5 * eps.pow(2) - log_std - 0.5 * math.log(2 * math.pi)).sum(-1)

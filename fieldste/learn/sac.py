@@ -1,21 +1,25 @@
 """The SAC update with curiosity, top to bottom beside the paper (eq. 24-28).
 
-One call of :func:`sac_update` on a replay minibatch:
+One update on a replay minibatch, in two halves that share nothing but the minibatch, r^i and the cloning
+gradient (so that :class:`fieldste.learn.learner.Learner` can run them on two threads; :func:`sac_update` runs
+them one after the other, with the same result):
 
-1. intrinsic reward r^i (eq. 17) from the *current* forward network (never stored), total r = r^e + eta r^i (24),
-   less ``step_cost`` when it is set (a fieldste knob, 0 = the paper);
-2. target y = r + gamma (1 - terminated) [min_j Q_target_j(s', a') - alpha log pi(a'|s')], a' ~ pi(.|s') (25);
-3. critic loss sum_j (Q_j(s, a) - y)^2 (26), one Adam step;
-4. actor loss alpha log pi(a|s) - min_j Q_j(s, a), a ~ pi(.|s) (27), one Adam step;
-5. temperature loss -log alpha (log pi(a|s) + H~) (28, the form of Haarnoja et al. 2018b), one Adam step;
-6. curiosity loss (1 - eps) L_inv + eps L_fwd (18), one Adam step (curiosity variants);
-7. soft update of the target critics with tau (and of the averaged actor, when ``actor_average`` > 0).
+- :func:`prepare`: tensors, and each row mapped by a random symmetry (``symmetry_augment``);
+- :func:`curiosity_step`: intrinsic reward r^i (eq. 17) from the *current* forward network (never stored), then
+  one Adam step on the curiosity loss (1 - eps) L_inv + eps L_fwd (15, 16, 18) (curiosity variants);
+- :func:`bc_gradients`: the behaviour-cloning gradient on the demonstrations (a fieldste knob, 0 = the paper);
+- :func:`actor_critic_step`: total r = r^e + eta r^i (24, :func:`total_reward`), less ``step_cost`` when it is
+  set; target y = r + gamma (1 - terminated) [min_j Q_target_j(s', a') - alpha log pi(a'|s')], a' ~ pi(.|s') (25,
+  :func:`soft_td_target`); critic loss sum_j (Q_j(s, a) - y)^2 (26), one Adam step; actor loss
+  alpha log pi(a|s) - min_j Q_j(s, a), a ~ pi(.|s) (27), one Adam step; temperature loss
+  -log alpha (log pi(a|s) + H~) (28, :func:`temperature_loss`, the form of Haarnoja et al. 2018b), one Adam step;
+  soft update of the target critics with tau (and of the averaged actor, when ``actor_average`` > 0).
 """
 
 from __future__ import annotations
 
 import copy
-from typing import Dict, NamedTuple, Optional
+from typing import Callable, Dict, List, NamedTuple, Optional, Tuple
 
 import numpy as np
 import torch
@@ -84,6 +88,10 @@ class Agent:
                                        cfg.intrinsic_norm, cfg.intrinsic_norm_momentum, cfg.intrinsic_center)
             self.curiosity_opt = _adam(self.curiosity.parameters(), cfg.curiosity_lr)
         self.n_updates = 0
+        # the update's own random streams (the actor's noise, the symmetry draws), so that a run does not depend
+        # on which thread draws first; they travel in the checkpoint
+        self.actor_rng = torch.Generator().manual_seed(_stream_seed(seed, 1))
+        self.augment_rng = torch.Generator().manual_seed(_stream_seed(seed, 2))
 
     @property
     def alpha(self) -> float:
@@ -107,7 +115,8 @@ class Agent:
     def state_dict(self) -> Dict[str, object]:
         return {"modules": {k: m.state_dict() for k, m in self.modules().items()},
                 "optimisers": {k: o.state_dict() for k, o in self.optimisers().items()},
-                "log_alpha": self.log_alpha.detach().clone(), "n_updates": self.n_updates}
+                "log_alpha": self.log_alpha.detach().clone(), "n_updates": self.n_updates,
+                "rng": {"actor": self.actor_rng.get_state(), "augment": self.augment_rng.get_state()}}
 
     def _load_networks(self, modules: Dict[str, object], state: Dict[str, object]) -> None:
         """``modules`` (name -> state dict, exactly this agent's networks) and ``state``'s log alpha and update
@@ -122,9 +131,14 @@ class Agent:
         self.n_updates = int(state["n_updates"])
 
     def load_state_dict(self, state: Dict[str, object]) -> None:
+        """Everything :meth:`state_dict` holds; a state from before the update had its own random streams keeps
+        this agent's (seeded) streams."""
         self._load_networks(state["modules"], state)
         for k, o in self.optimisers().items():
             o.load_state_dict(state["optimisers"][k])
+        if "rng" in state:
+            self.actor_rng.set_state(state["rng"]["actor"])
+            self.augment_rng.set_state(state["rng"]["augment"])
 
     def load_weights(self, state: Dict[str, object]) -> None:
         """Warm start (``fieldste train --init-from``): the networks, log alpha and update count of another run's
@@ -160,13 +174,20 @@ class SymmetryTensors(NamedTuple):
                    torch.as_tensor(np.stack([g.R for g in syms]), dtype=torch.float32))
 
 
-def augment(batch: Batch, sym: SymmetryTensors, g: Optional[torch.Tensor] = None) -> Batch:
-    """Each transition mapped by one symmetry of the search, drawn uniformly per row (``g (N,)`` to fix them):
+def _stream_seed(seed: int, stream: int) -> int:
+    """A 63-bit seed for random stream ``stream`` of a run seeded ``seed``."""
+    return int(np.random.SeedSequence([int(seed), 3, int(stream)]).generate_state(2, np.uint64)[0] >> np.uint64(1))
+
+
+def augment(batch: Batch, sym: SymmetryTensors, g: Optional[torch.Tensor] = None,
+            generator: Optional[torch.Generator] = None) -> Batch:
+    """Each transition mapped by one symmetry of the search, drawn uniformly per row from ``generator`` (torch's
+    global one when None; ``g (N,)`` to fix them):
     s and s' by the same map, the action's heading rotated or mirrored with them, reward and termination kept
     (docs/conventions.md, "Learning": the mapped transition is one the environment could have produced)."""
     n = batch.obs.shape[0]
     if g is None:
-        g = torch.randint(len(sym.perm), (n,))
+        g = torch.randint(len(sym.perm), (n,), generator=generator)
 
     def state(x: torch.Tensor) -> torch.Tensor:
         return torch.gather(x, 1, sym.perm[g]) * sym.sign[g] + sym.offset[g]
@@ -194,36 +215,81 @@ def bc_loss(actor: Actor, obs: torch.Tensor, action: torch.Tensor) -> torch.Tens
     return (unit_heading(actor(obs)) - unit_heading(action)).pow(2).sum(-1).mean()
 
 
-def sac_update(agent: Agent, batch: Batch, demo: Optional[Batch] = None,
-               bc_weight: float = 0.0) -> Dict[str, float]:
-    """One update of every network on ``batch`` (numpy or torch); returns namespaced metrics. With ``demo`` and
-    ``bc_weight > 0`` the actor loss adds ``bc_weight`` x :func:`bc_loss` on the demonstrations."""
-    cfg = agent.cfg
+def prepare(agent: Agent, batch: Batch, demo: Optional[Batch] = None) -> Tuple[Batch, Optional[Batch]]:
+    """The minibatch (and the demonstrations) as tensors, each row mapped by a random symmetry of the search when
+    ``symmetry_augment`` is on (drawn from the agent's augmentation generator: the batch's rows, then the
+    demonstrations')."""
     b = to_tensors(batch) if isinstance(batch.obs, np.ndarray) else batch
+    d = None if demo is None else (to_tensors(demo) if isinstance(demo.obs, np.ndarray) else demo)
     if agent.symmetry is not None:
-        b = augment(b, agent.symmetry)
-    alpha = agent.log_alpha.detach().exp()
-    metrics: Dict[str, float] = {}
+        b = augment(b, agent.symmetry, generator=agent.augment_rng)
+        if d is not None:
+            d = augment(d, agent.symmetry, generator=agent.augment_rng)
+    return b, d
 
-    # (17, 24) the intrinsic reward with the current forward network; the stored reward stays extrinsic
-    # (the curiosity losses of step 6 are built here: the same current networks give eq. 17's error)
-    reward = b.reward
-    if agent.curiosity is not None:
-        l_inv, l_fwd, err = agent.curiosity.losses(b.obs, b.action, b.next_obs)
-        raw = err.detach()
-        r_int = agent.curiosity.scale(raw, update_stats=True)
-        reward = reward + cfg.eta * r_int
-        metrics["reward/intrinsic"] = float(raw.mean())
-        metrics["reward/intrinsic_scaled"] = float(r_int.mean())
+
+def curiosity_step(agent: Agent, b: Batch) -> Tuple[Optional[torch.Tensor], Dict[str, float]]:
+    """Eq. 15-18 on the minibatch: the intrinsic reward r^i of eq. 17 per transition from the *current* networks
+    (scaled by the module's running statistics, which this call updates), then one Adam step on eq. 18. Nothing
+    else reads the curiosity module, so its step can follow its reward at once. (None, {}) without curiosity."""
+    cur = agent.curiosity
+    if cur is None:
+        return None, {}
+    l_inv, l_fwd, err = cur.losses(b.obs, b.action, b.next_obs)
+    raw = err.detach()
+    r_int = cur.scale(raw, update_stats=True)
+    c_loss = curiosity_loss(l_inv, l_fwd, agent.cfg.curiosity_epsilon)
+    agent.curiosity_opt.zero_grad(set_to_none=True)
+    c_loss.backward()
+    agent.curiosity_opt.step()
+    return r_int, {"reward/intrinsic": float(raw.mean()), "reward/intrinsic_scaled": float(r_int.mean()),
+                   "train/curiosity_loss": c_loss.item(), "train/inverse_loss": l_inv.item(),
+                   "train/forward_loss": l_fwd.item()}
+
+
+def total_reward(cfg: TrainConfig, extrinsic: torch.Tensor, r_int: Optional[torch.Tensor]) -> torch.Tensor:
+    """Eq. 24: r = r^e + eta r^i (r^i from :func:`curiosity_step`), less ``step_cost`` when it is set
+    (docs/conventions.md, "Step cost"); never stored."""
+    reward = extrinsic if r_int is None else extrinsic + cfg.eta * r_int
     if cfg.step_cost:
-        reward = reward - cfg.step_cost        # a cost per step (docs/conventions.md, "Step cost"), never stored
-    metrics["reward/total"] = float(reward.mean())
+        reward = reward - cfg.step_cost
+    return reward
 
-    # one actor pass over [s; s']: a ~ pi(.|s) for eq. 27-28 (with gradient), a' ~ pi(.|s') for eq. 25 (without)
+
+def bc_gradients(agent: Agent, d: Batch, weight: float) -> Tuple[List[torch.Tensor], float]:
+    """The gradient of ``weight`` x :func:`bc_loss` on the demonstrations with respect to the actor's parameters
+    (in :meth:`Actor.parameters` order; zeros where the loss does not reach), and the loss. Added to the gradient
+    of eq. 27 before the actor's step, it is the gradient of their sum."""
+    params = list(agent.actor.parameters())
+    l_bc = bc_loss(agent.actor, d.obs, d.action)
+    grads = torch.autograd.grad(weight * l_bc, params, allow_unused=True)
+    return [torch.zeros_like(p) if g is None else g for p, g in zip(params, grads)], l_bc.item()
+
+
+class _Pending(NamedTuple):
+    """What the actor's half of an update needs from the other half: the prepared minibatch, r^i and the cloning
+    gradient (each a zero-argument callable that waits for it), and whom to tell when the actor has stepped."""
+
+    batch: Callable[[], Tuple[Batch, Optional[Batch]]]
+    intrinsic: Callable[[], Tuple[Optional[torch.Tensor], Dict[str, float]]]
+    cloning: Callable[[], Optional[Tuple[List[torch.Tensor], float]]]
+    actor_stepped: Callable[[], None] = lambda: None
+
+
+def actor_critic_step(agent: Agent, pending: _Pending, bc_weight: float = 0.0) -> Dict[str, float]:
+    """Eq. 24-28 and the target updates, given the other half of the update (:class:`_Pending`): the soft TD
+    target (25), one critic step (26), one actor step (27, with the cloning gradient when there is one), one
+    temperature step (28), then the soft updates of the target critics (and of the averaged actor)."""
+    cfg = agent.cfg
+    b, _ = pending.batch()
+    alpha = agent.log_alpha.detach().exp()
     n = b.obs.shape[0]
-    a_all, logp_all, _ = agent.actor.sample(torch.cat([b.obs, b.next_obs]))
-    a, logp = a_all[:n], logp_all[:n]
-    next_a, next_logp = a_all[n:].detach(), logp_all[n:].detach()
+    noise = torch.randn((2 * n,) + agent.actor.noise_shape(n)[1:], generator=agent.actor_rng)
+    with torch.no_grad():   # a' ~ pi(.|s') for eq. 25, without gradient
+        next_a, next_logp, _ = agent.actor.sample(b.next_obs, noise[n:])
+    r_int, metrics = pending.intrinsic()
+    reward = total_reward(cfg, b.reward, r_int)
+    metrics["reward/total"] = float(reward.mean())
 
     # (25) the soft TD target
     with torch.no_grad():
@@ -237,7 +303,8 @@ def sac_update(agent: Agent, batch: Batch, demo: Optional[Batch] = None,
     critic_loss.backward()
     agent.critic_opt.step()
 
-    # (27) actor, through frozen critics
+    # (27) actor, a ~ pi(.|s) through the frozen (just updated) critics
+    a, logp, _ = agent.actor.sample(b.obs, noise[:n])
     _set_grad(agent.q1, False)
     _set_grad(agent.q2, False)
     q_pi = torch.min(agent.q1(b.obs, a), agent.q2(b.obs, a))
@@ -246,19 +313,21 @@ def sac_update(agent: Agent, batch: Batch, demo: Optional[Batch] = None,
         # with behaviour cloning the SAC term is divided by mean |Q| (as TD3+BC does), so the weight of the
         # cloning term does not depend on the scale of the returns; Adam makes the division otherwise harmless
         actor_loss = actor_loss / q_pi.detach().abs().mean().clamp(min=1.0)
-    if demo is not None and bc_weight > 0:
-        d = to_tensors(demo) if isinstance(demo.obs, np.ndarray) else demo
-        if agent.symmetry is not None:
-            d = augment(d, agent.symmetry)
-        l_bc = bc_loss(agent.actor, d.obs, d.action)
-        actor_loss = actor_loss + bc_weight * l_bc
-        metrics["train/bc_loss"] = l_bc.item()
-        metrics["train/bc_weight"] = float(bc_weight)
     agent.actor_opt.zero_grad(set_to_none=True)
     actor_loss.backward()
-    agent.actor_opt.step()
     _set_grad(agent.q1, True)
     _set_grad(agent.q2, True)
+    actor_value = actor_loss.item()
+    cloning = pending.cloning()
+    if cloning is not None:
+        grads, l_bc = cloning
+        for p, g in zip(agent.actor.parameters(), grads):
+            p.grad.add_(g)
+        actor_value += bc_weight * l_bc
+        metrics["train/bc_loss"] = l_bc
+        metrics["train/bc_weight"] = float(bc_weight)
+    agent.actor_opt.step()
+    pending.actor_stepped()
 
     # (28) temperature
     alpha_loss = temperature_loss(agent.log_alpha, logp, cfg.entropy_target)
@@ -266,22 +335,24 @@ def sac_update(agent: Agent, batch: Batch, demo: Optional[Batch] = None,
     alpha_loss.backward()
     agent.alpha_opt.step()
 
-    # (18) curiosity
-    if agent.curiosity is not None:
-        c_loss = curiosity_loss(l_inv, l_fwd, cfg.curiosity_epsilon)
-        agent.curiosity_opt.zero_grad(set_to_none=True)
-        c_loss.backward()
-        agent.curiosity_opt.step()
-        metrics.update({"train/curiosity_loss": c_loss.item(), "train/inverse_loss": l_inv.item(),
-                        "train/forward_loss": l_fwd.item()})
-
     soft_update(agent.q1_target, agent.q1, cfg.tau)
     soft_update(agent.q2_target, agent.q2, cfg.tau)
     if agent.actor_avg is not None:
         soft_update(agent.actor_avg, agent.actor, cfg.actor_average)
     agent.n_updates += 1
-    metrics.update({"train/critic_loss": critic_loss.item(), "train/actor_loss": actor_loss.item(),
+    metrics.update({"train/critic_loss": critic_loss.item(), "train/actor_loss": actor_value,
                     "train/alpha_loss": alpha_loss.item(), "train/alpha": alpha.item(),
                     "train/entropy": -logp.detach().mean().item(), "train/q_mean": q1.detach().mean().item(),
                     "reward/extrinsic": float(b.reward.mean())})
     return metrics
+
+
+def sac_update(agent: Agent, batch: Batch, demo: Optional[Batch] = None,
+               bc_weight: float = 0.0) -> Dict[str, float]:
+    """One update of every network on ``batch`` (numpy or torch), serially; returns namespaced metrics. With
+    ``demo`` and ``bc_weight > 0`` the actor loss adds ``bc_weight`` x :func:`bc_loss` on the demonstrations.
+    :class:`fieldste.learn.learner.Learner` runs the same steps on two threads, with the same result."""
+    b, d = prepare(agent, batch, demo if bc_weight > 0 else None)
+    intrinsic = curiosity_step(agent, b)
+    cloning = bc_gradients(agent, d, bc_weight) if d is not None else None
+    return actor_critic_step(agent, _Pending(lambda: (b, d), lambda: intrinsic, lambda: cloning), bc_weight)

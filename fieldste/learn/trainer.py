@@ -36,14 +36,15 @@ from fieldste.learn import checkpoint
 from fieldste.learn.collector import collector_main, training_env_config
 from fieldste.learn.config import TrainConfig, check_variant, variant_curiosity, variant_reward
 from fieldste.learn.replay import ReplayBuffer
-from fieldste.learn.sac import Agent, sac_update
+from fieldste.learn.learner import Learner
+from fieldste.learn.sac import Agent
 from fieldste.provenance import git_commit
 
 CHECKPOINT = "checkpoint.pt"
 PORTABLE = "checkpoint-portable.pt"
 #: training-config keys a ``--resume --config`` may change (schedules and logging; header.json records each change)
 RESUME_CHANGEABLE = ("bc_weight", "bc_updates", "bc_floor", "checkpoint_minutes", "log_every_episodes",
-                     "progress_seconds")
+                     "progress_seconds", "learner_threads")
 WINDOW = 100
 CSV_KEYS = ("episodes", "env_steps", "updates", "wall_s", "episode/success_rate", "episode/travel_m",
             "episode/return", "episode/steps", "reward/mi", "reward/distance", "reward/extrinsic",
@@ -191,6 +192,7 @@ class Trainer:
         self.obs_size = self.collector.obs_size
         self.agent = Agent(self.obs_size, cfg, variant_curiosity(self.variant), self.seed,
                            symmetries(self.env_cfg) if cfg.symmetry_augment else None)
+        self.learner = Learner(self.agent, cfg.learner_threads)
         self.replay = ReplayBuffer(cfg.buffer_size, self.obs_size, cfg.action_dim)
         self.demo = ReplayBuffer(max(cfg.warmup_steps, 1), self.obs_size, cfg.action_dim) if cfg.bc_weight > 0 else None
         self.rng = np.random.default_rng([self.seed, 2])
@@ -387,16 +389,20 @@ class Trainer:
                 c["next_row"] += cfg.log_every_episodes
 
     def _learn(self) -> None:
+        """The updates the credit allows: their minibatches drawn in order (per update the demonstrations, then
+        the replay rows), then run by the learner's threads."""
         n = int(math.floor(self.c["credit"]))
         self.c["credit"] -= n
         cfg = self.cfg
-        for _ in range(n):
+        work = []
+        for i in range(n):
             demo, w = None, 0.0
             if self.demo is not None and len(self.demo) > 0:
-                w = cfg.bc_weight_at(self.agent.n_updates)
+                w = cfg.bc_weight_at(self.agent.n_updates + i)
                 if w > 0:
                     demo = self.demo.sample(cfg.batch_size, self.rng)
-            m = sac_update(self.agent, self.replay.sample(cfg.batch_size, self.rng), demo, w)
+            work.append((self.replay.sample(cfg.batch_size, self.rng), demo, w))
+        for m in self.learner.run(work):
             for k, v in m.items():
                 self.acc[k] = self.acc.get(k, 0.0) + v
                 self.acc_n[k] = self.acc_n.get(k, 0) + 1
@@ -457,6 +463,7 @@ class Trainer:
         finally:
             for s, handler in previous.items():
                 signal.signal(s, handler)
+            self.learner.close()
             self.collector.close()
         return TrainResult(reason, int(self.c["episodes"]), int(self.c["env_steps"]), int(self.c["updates"]),
                            self._wall(), self.ckpt_path)

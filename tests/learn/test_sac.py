@@ -247,18 +247,17 @@ def test_the_losses_of_an_update_are_eq24_to_eq27_computed_by_hand():
             q.net[-1].bias.fill_(10.0)
     b = _batch(32, 5, 4, terminated=1.0)
     obs, act, rew, nxt = (torch.from_numpy(x) for x in (b.obs, b.action, b.reward, b.next_obs))
-    torch.manual_seed(11)
+    g = torch.Generator().set_state(agent.actor_rng.get_state())  # the update's own stream for the actor's noise
     with torch.no_grad():
         _, _, err = agent.curiosity.losses(obs, act, nxt)
         y = rew + 2.5 * err
         q1, q2 = agent.q1(obs, act), agent.q2(obs, act)
         critic = float((q1 - y).pow(2).mean() + (q2 - y).pow(2).mean())
-        a_all, logp_all, _ = agent.actor.sample(torch.cat([obs, nxt]))
-        a, logp = a_all[:32], logp_all[:32]
+        noise = torch.randn((64,) + agent.actor.noise_shape(32)[1:], generator=g)  # rows of s, then of s'
+        a, logp, _ = agent.actor.sample(obs, noise[:32])
         q_pi = torch.min(agent.q1(obs, a), agent.q2(obs, a))
         actor = float((agent.alpha * logp - q_pi).mean())
     assert float(q_pi.abs().mean()) > 1.0
-    torch.manual_seed(11)
     m = sac_update(agent, b)
     assert m["train/critic_loss"] == pytest.approx(critic, rel=1e-5)
     assert m["train/actor_loss"] == pytest.approx(actor, rel=1e-5)
