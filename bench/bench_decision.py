@@ -29,6 +29,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from fieldste import kernels  # noqa: E402
 from fieldste.config import load_env_config  # noqa: E402
 from fieldste.filter import ParticleFilter  # noqa: E402
 from fieldste.policies import make_policy  # noqa: E402
@@ -102,12 +103,13 @@ def main() -> int:
                 times[(name, "with_update")].append((t2 - t0) * 1e3)
     med = {f"{n}_{k}_ms": statistics.median(v) for (n, k), v in times.items()}
     res = {"env": a.env, "model": a.model, "seed": a.seed, "beliefs": a.beliefs, "repeats": a.repeats,
-           **machine(), **med,
+           **machine(), "kernels": kernels.backend(), **med,
            "speedup_policy": med["infotaxis_policy_ms"] / med["learned_policy_ms"],
            "speedup_with_update": med["infotaxis_with_update_ms"] / med["learned_with_update_ms"]}
     res["meets_2ms"] = med["learned_policy_ms"] <= TARGET_MS
     res["meets_5x"] = res["speedup_policy"] >= TARGET_SPEEDUP
-    print(f"{a.env}, {a.beliefs} beliefs x {a.repeats}, seed {a.seed}, one thread; medians in ms")
+    print(f"{a.env}, {a.beliefs} beliefs x {a.repeats}, seed {a.seed}, one thread, {kernels.backend()} kernels "
+          "(FIELDSTE_KERNELS); medians in ms")
     print("| policy | policy alone | filter update + policy |")
     print("|---|---|---|")
     print(f"| {Path(a.model).name} | {med['learned_policy_ms']:.3f} | {med['learned_with_update_ms']:.3f} |")

@@ -5,6 +5,8 @@ a good searcher's do; the random policy mostly wanders outside the plume. One th
 timed blocks of ``--steps`` batched steps each.
 
     python bench/bench_env.py --batch 16 64 --particles 2000 --json bench/results/env_env1_seed0.json
+    python bench/bench_env.py --batch 64 --particles 2000 --kernels numpy numba \
+        --json bench/results/env_env1_B64_np2000_kernels.json      # the numpy path and the numba kernels, one run
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from fieldste import kernels  # noqa: E402
 from fieldste.config import load_env_config  # noqa: E402
 from fieldste.env import BatchSTEEnv  # noqa: E402
 
@@ -58,18 +61,24 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=20, help="batched steps per timed block")
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--kernels", nargs="+", default=[kernels.backend()], choices=["numpy", "numba"],
+                    help="paths to time, one after the other (fieldste/kernels.py; default: the active one)")
     ap.add_argument("--json", default=None)
     a = ap.parse_args(argv)
     base = load_env_config(a.env)
     rows = []
-    print(f"{'Np':>6} {'B':>4} {'policy':>9} {'env-steps/s':>12}   (goal >= 2,000 at Np 2000, B 64, MI + features)")
+    print(f"{'Np':>6} {'B':>4} {'policy':>9} {'kernels':>8} {'env-steps/s':>12}   (goal >= 2,000 random, >= 1,000 "
+          "in-plume at Np 2000, B 64, MI + features)")
     for n in a.particles:
         cfg = dataclasses.replace(base, filter=dataclasses.replace(base.filter, n_particles=n))
         for b in a.batch:
             for kind in a.policy:
-                r = measure(cfg, b, kind, a.steps, a.repeats, a.seed)
-                rows.append({"n_particles": n, "batch": b, "policy": kind, "env_steps_per_s": r})
-                print(f"{n:>6} {b:>4} {kind:>9} {r:>12.0f}", flush=True)
+                for backend in a.kernels:
+                    with kernels.using(backend):
+                        r = measure(cfg, b, kind, a.steps, a.repeats, a.seed)
+                    rows.append({"n_particles": n, "batch": b, "policy": kind, "kernels": backend,
+                                 "env_steps_per_s": r})
+                    print(f"{n:>6} {b:>4} {kind:>9} {backend:>8} {r:>12.0f}", flush=True)
     if a.json:
         Path(a.json).parent.mkdir(parents=True, exist_ok=True)
         Path(a.json).write_text(json.dumps({"args": vars(a), "rows": rows}, indent=1))

@@ -49,9 +49,12 @@ TESTS: Dict[str, Tuple[str, ...]] = {
     # module -> the test files (or single tests of a slow file) that specify it, run in this order; the first
     # failure stops a run
     "fieldste/filter.py": ("tests/fieldste/test_filter.py",
-                           "tests/fieldste/test_park2022.py::test_park_normalised_stop_rule_uses_the_prior_box"),
-    "fieldste/information.py": ("tests/fieldste/test_information.py",),
-    "fieldste/features.py": ("tests/fieldste/test_features.py",),
+                           "tests/fieldste/test_park2022.py::test_park_normalised_stop_rule_uses_the_prior_box",
+                           "tests/fieldste/test_park2022.py::test_history_keeps_the_wind_each_reading_was_taken_under",
+                           "tests/fieldste/test_kernels.py"),
+    "fieldste/information.py": ("tests/fieldste/test_information.py", "tests/fieldste/test_kernels.py"),
+    "fieldste/features.py": ("tests/fieldste/test_features.py", "tests/fieldste/test_kernels.py"),
+    "fieldste/kernels.py": ("tests/fieldste/test_kernels.py",),
     "fieldste/rewards.py": ("tests/fieldste/test_env.py",),
     "fieldste/episode.py": ("tests/fieldste/test_env.py", "tests/mission/test_onnx_policy.py"),
     "drivers/limo/driver.py": ("tests/drivers/test_limo_driver.py",),
