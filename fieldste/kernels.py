@@ -34,6 +34,8 @@ import numpy as np
 
 ENV_VAR = "FIELDSTE_KERNELS"
 MODES = ("auto", "numpy", "numba")
+SCIPY_FUNCTIONS = ("__pyx_fuse_1ndtr", "__pyx_fuse_1log_ndtr")
+"""scipy.special.cython_special's double versions of ndtr and log_ndtr, which the kernels bind."""
 
 
 def _load_numba(mode: str):
@@ -44,10 +46,18 @@ def _load_numba(mode: str):
         return None
     try:
         import numba
+        from numba.extending import get_cython_function_address
+        for name in SCIPY_FUNCTIONS:    # the kernels call scipy's own compiled functions by these names
+            get_cython_function_address("scipy.special.cython_special", name)
     except ImportError:
         if mode == "numba":
             raise ImportError(f"{ENV_VAR}=numba but numba is not importable: pip install 'fieldste[fast]'") \
                 from None
+        return None
+    except (ValueError, AttributeError) as exc:   # another scipy names its functions otherwise: numpy path
+        if mode == "numba":
+            raise ImportError(f"{ENV_VAR}=numba but this scipy does not export {SCIPY_FUNCTIONS} to compiled "
+                              f"code ({exc})") from None
         return None
     return numba
 
@@ -99,8 +109,8 @@ if AVAILABLE:
         _llvm.add_symbol(symbol, _cython_address("scipy.special.cython_special", name))
         return _types.ExternalFunction(symbol, _types.float64(_types.float64, _types.intc))
 
-    _ndtr = _bind("fieldste_ndtr", "__pyx_fuse_1ndtr")
-    _log_ndtr = _bind("fieldste_log_ndtr", "__pyx_fuse_1log_ndtr")
+    _ndtr = _bind("fieldste_ndtr", SCIPY_FUNCTIONS[0])
+    _log_ndtr = _bind("fieldste_log_ndtr", SCIPY_FUNCTIONS[1])
     _jit = _numba.njit(cache=True, nogil=True)
 
     @_jit

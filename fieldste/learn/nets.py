@@ -30,9 +30,10 @@ ACTIONS = {"direction": 2, "heading": 1, "wrapped": 2}
 
 
 def mlp(n_in: int, hidden1: int, hidden2: int, n_out: int) -> nn.Sequential:
-    """``n_in -> hidden1 -> hidden2 -> n_out`` with ReLU between (Table II: 256, 64)."""
-    return nn.Sequential(nn.Linear(n_in, hidden1), nn.ReLU(), nn.Linear(hidden1, hidden2), nn.ReLU(),
-                         nn.Linear(hidden2, n_out))
+    """``n_in -> hidden1 -> hidden2 -> n_out`` with ReLU between (Table II: 256, 64), in place (the same numbers,
+    one pass over memory less)."""
+    return nn.Sequential(nn.Linear(n_in, hidden1), nn.ReLU(inplace=True), nn.Linear(hidden1, hidden2),
+                         nn.ReLU(inplace=True), nn.Linear(hidden2, n_out))
 
 
 def headings(action: torch.Tensor) -> torch.Tensor:
@@ -62,7 +63,8 @@ class Actor(nn.Module):
             raise ValueError(f"action must be one of {sorted(ACTIONS)} (or 1 / 2), got {action!r}")
         self.kind = action
         self.obs_size, self.action_dim = obs_size, ACTIONS[action]
-        self.body = nn.Sequential(nn.Linear(obs_size, hidden1), nn.ReLU(), nn.Linear(hidden1, hidden2), nn.ReLU())
+        self.body = nn.Sequential(nn.Linear(obs_size, hidden1), nn.ReLU(inplace=True), nn.Linear(hidden1, hidden2),
+                                  nn.ReLU(inplace=True))
         self.mean = nn.Linear(hidden2, self.action_dim)
         self.log_std = nn.Linear(hidden2, 1 if action == "wrapped" else self.action_dim)
         self.scale = math.pi if action == "heading" else 1.0
@@ -137,7 +139,8 @@ class Curiosity(nn.Module):
     def __init__(self, obs_size: int, n_features: int = 64, hidden1: int = 256, hidden2: int = 64,
                  normalise: bool = True, momentum: float = 0.01, center: bool = False):
         super().__init__()
-        self.encoder = nn.Sequential(nn.Linear(obs_size, hidden1), nn.ReLU(), nn.Linear(hidden1, n_features))
+        self.encoder = nn.Sequential(nn.Linear(obs_size, hidden1), nn.ReLU(inplace=True),
+                                     nn.Linear(hidden1, n_features))
         self.inverse = mlp(2 * n_features, hidden1, hidden2, 2)
         self.forward_net = mlp(n_features + 2, hidden1, hidden2, n_features)
         self.normalise, self.momentum, self.center = normalise, momentum, center

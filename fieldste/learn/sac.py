@@ -34,6 +34,33 @@ def _adam(params, lr: float) -> torch.optim.Adam:
     return torch.optim.Adam(params, lr=lr, fused=True)
 
 
+def adam_step(opt: torch.optim.Adam) -> None:
+    """``opt.step()`` for a fused CPU Adam, by the same kernel (``torch._fused_adam_``, step counts first) without
+    the wrapper's per-call bookkeeping (a third of an update's optimiser time); falls back to ``opt.step()``
+    for a first step (no state yet), a parameter without gradient or any other set-up."""
+    group = opt.param_groups[0]
+    params = group["params"]
+    state = opt.state
+    if (len(opt.param_groups) != 1 or not group.get("fused") or group["amsgrad"] or group["maximize"]
+            or group["weight_decay"] or any(p.grad is None or p not in state for p in params)):
+        opt.step()
+        return
+    st = [state[p] for p in params]
+    steps = [s["step"] for s in st]
+    torch._foreach_add_(steps, 1)
+    beta1, beta2 = group["betas"]
+    torch._fused_adam_(params, [p.grad for p in params], [s["exp_avg"] for s in st], [s["exp_avg_sq"] for s in st],
+                       [], steps, amsgrad=False, lr=group["lr"], beta1=beta1, beta2=beta2, weight_decay=0.0,
+                       eps=group["eps"], maximize=False, grad_scale=None, found_inf=None)
+
+
+def zero_grad(opt: torch.optim.Optimizer) -> None:
+    """``opt.zero_grad(set_to_none=True)`` without its per-call overhead."""
+    for group in opt.param_groups:
+        for p in group["params"]:
+            p.grad = None
+
+
 def soft_td_target(reward: torch.Tensor, terminated: torch.Tensor, next_q1: torch.Tensor, next_q2: torch.Tensor,
                    next_log_prob: torch.Tensor, alpha, gamma: float) -> torch.Tensor:
     """Eq. 25: ``r + gamma (1 - terminated) (min(Q1', Q2') - alpha log pi')``. A truncated transition has
@@ -239,9 +266,9 @@ def curiosity_step(agent: Agent, b: Batch) -> Tuple[Optional[torch.Tensor], Dict
     raw = err.detach()
     r_int = cur.scale(raw, update_stats=True)
     c_loss = curiosity_loss(l_inv, l_fwd, agent.cfg.curiosity_epsilon)
-    agent.curiosity_opt.zero_grad(set_to_none=True)
+    zero_grad(agent.curiosity_opt)
     c_loss.backward()
-    agent.curiosity_opt.step()
+    adam_step(agent.curiosity_opt)
     return r_int, {"reward/intrinsic": float(raw.mean()), "reward/intrinsic_scaled": float(r_int.mean()),
                    "train/curiosity_loss": c_loss.item(), "train/inverse_loss": l_inv.item(),
                    "train/forward_loss": l_fwd.item()}
@@ -299,9 +326,9 @@ def actor_critic_step(agent: Agent, pending: _Pending, bc_weight: float = 0.0) -
     # (26) critics
     q1, q2 = agent.q1(b.obs, b.action), agent.q2(b.obs, b.action)
     critic_loss = (q1 - y).pow(2).mean() + (q2 - y).pow(2).mean()
-    agent.critic_opt.zero_grad(set_to_none=True)
+    zero_grad(agent.critic_opt)
     critic_loss.backward()
-    agent.critic_opt.step()
+    adam_step(agent.critic_opt)
 
     # (27) actor, a ~ pi(.|s) through the frozen (just updated) critics
     a, logp, _ = agent.actor.sample(b.obs, noise[:n])
@@ -313,7 +340,7 @@ def actor_critic_step(agent: Agent, pending: _Pending, bc_weight: float = 0.0) -
         # with behaviour cloning the SAC term is divided by mean |Q| (as TD3+BC does), so the weight of the
         # cloning term does not depend on the scale of the returns; Adam makes the division otherwise harmless
         actor_loss = actor_loss / q_pi.detach().abs().mean().clamp(min=1.0)
-    agent.actor_opt.zero_grad(set_to_none=True)
+    zero_grad(agent.actor_opt)
     actor_loss.backward()
     _set_grad(agent.q1, True)
     _set_grad(agent.q2, True)
@@ -326,14 +353,14 @@ def actor_critic_step(agent: Agent, pending: _Pending, bc_weight: float = 0.0) -
         actor_value += bc_weight * l_bc
         metrics["train/bc_loss"] = l_bc
         metrics["train/bc_weight"] = float(bc_weight)
-    agent.actor_opt.step()
+    adam_step(agent.actor_opt)
     pending.actor_stepped()
 
     # (28) temperature
     alpha_loss = temperature_loss(agent.log_alpha, logp, cfg.entropy_target)
-    agent.alpha_opt.zero_grad(set_to_none=True)
+    zero_grad(agent.alpha_opt)
     alpha_loss.backward()
-    agent.alpha_opt.step()
+    adam_step(agent.alpha_opt)
 
     soft_update(agent.q1_target, agent.q1, cfg.tau)
     soft_update(agent.q2_target, agent.q2, cfg.tau)

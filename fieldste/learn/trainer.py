@@ -35,8 +35,8 @@ from fieldste.features import feature_layout, symmetries
 from fieldste.learn import checkpoint
 from fieldste.learn.collector import collector_main, training_env_config
 from fieldste.learn.config import TrainConfig, check_variant, variant_curiosity, variant_reward
-from fieldste.learn.replay import ReplayBuffer
 from fieldste.learn.learner import Learner
+from fieldste.learn.replay import ReplayBuffer
 from fieldste.learn.sac import Agent
 from fieldste.provenance import git_commit
 

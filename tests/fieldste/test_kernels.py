@@ -301,3 +301,16 @@ def test_the_environment_variable_switches_numba_off():
     out = _run("from fieldste import kernels; print(kernels.AVAILABLE, kernels.backend())", FIELDSTE_KERNELS="numpy")
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.split() == ["False", "numpy"]
+
+
+def test_a_scipy_without_the_bound_functions_falls_back_to_numpy_unless_numba_is_asked_for(monkeypatch):
+    """An older scipy (the Jetson's) may name its compiled special functions otherwise: ``auto`` then takes the
+    numpy path instead of failing at import; ``numba`` says why it cannot."""
+    numba_extending = pytest.importorskip("numba.extending")
+
+    def missing(module, name):
+        raise ValueError(f"No function '{name}' found in __pyx_capi__ of '{module}'")
+    monkeypatch.setattr(numba_extending, "get_cython_function_address", missing)
+    assert kernels._load_numba("auto") is None
+    with pytest.raises(ImportError, match="does not export"):
+        kernels._load_numba("numba")

@@ -329,3 +329,31 @@ def test_a_step_cost_lowers_every_rows_total_reward_by_it_and_is_never_stored(cu
     assert costly["reward/extrinsic"] == plain["reward/extrinsic"]
     np.testing.assert_array_equal(batch.reward, stored)
     assert TrainConfig().step_cost == 0.0
+
+
+def test_adam_step_is_the_optimisers_own_step_bit_for_bit():
+    """The direct fused kernel call gives the parameters and state of ``torch.optim.Adam(fused=True).step()``,
+    from the first step (which initialises the state) on; a parameter without gradient falls back to the
+    optimiser's own step, which skips it."""
+    from fieldste.learn.sac import adam_step, zero_grad
+    torch.manual_seed(0)
+    a = torch.nn.Linear(4, 3)
+    b = torch.nn.Linear(4, 3)
+    b.load_state_dict(a.state_dict())
+    oa = torch.optim.Adam(a.parameters(), lr=1e-2, fused=True)
+    ob = torch.optim.Adam(b.parameters(), lr=1e-2, fused=True)
+    x = torch.randn(16, 4)
+    for _ in range(4):
+        for net, opt, step in ((a, oa, lambda o: o.step()), (b, ob, adam_step)):
+            zero_grad(opt)
+            assert all(p.grad is None for p in net.parameters())
+            net(x).pow(2).sum().backward()
+            step(opt)
+    assert torch.equal(a.weight, b.weight) and torch.equal(a.bias, b.bias)
+    for pa, pb in zip(a.parameters(), b.parameters()):
+        assert all(torch.equal(oa.state[pa][k], ob.state[pb][k]) for k in ("step", "exp_avg", "exp_avg_sq"))
+    b.bias.grad = None
+    b.weight.grad = torch.ones_like(b.weight)
+    before = b.bias.detach().clone()
+    adam_step(ob)
+    assert torch.equal(b.bias, before) and int(ob.state[b.weight]["step"]) == 5
