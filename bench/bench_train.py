@@ -8,6 +8,18 @@ curiosity, target update; and sac without curiosity), single-threaded; the colle
 actor, B scenarios, Np = n_particles); then a real two-process training run of ``--seconds`` per update-to-data
 ratio, reporting env-steps/s and updates/s measured after the warm-up, and the projected wall time of 60,000
 episodes.
+Old vs new (``--recipe FILE --old DIR``, DIR a checkout of the old commit: ``git worktree add DIR REV``): real
+training runs of the recipe by the old code and by this code, one after the other in fresh interpreters
+(``--repeat-runs`` times, interleaved), env-steps/s after the warm-up (``--warmup`` env-steps, 2048 unless given:
+the recipe's own warm-up is infotaxis and only delays the measurement) and the ratio of the medians. With
+``--parity``: seeded runs of ``--episodes`` episodes of both codes (``--seeds``), the last rows' metrics beside the
+seed-to-seed spread (the learning itself unchanged).
+
+    python bench/bench_train.py --recipe fieldste/configs/train-sac-phase.yaml --old /tmp/old --env env1 \
+        --seconds 120 --repeat-runs 2 --json bench/results/train_recipe_env1_old_vs_new.json
+    python bench/bench_train.py --recipe fieldste/configs/train-sac-phase.yaml --old /tmp/old --env lab \
+        --parity --episodes 600 --seeds 0,1 --json bench/results/train_recipe_lab_parity.json
+
 Part 2 (``--compare``): learning quality after the same wall time: for each ratio (and action representation) a
 run of ``--minutes`` minutes, exported and evaluated with ``fieldste evaluate`` on ``--eval-episodes`` episodes of
 seed 0 (Np = 2000), printing success rate and mean travel distance.
@@ -98,9 +110,10 @@ from fieldste.learn.trainer import Trainer
 cfg = load_train_config(sys.argv[3])
 over = json.loads(sys.argv[6])
 cfg = dataclasses.replace(cfg, **over)
+episodes, seed, seconds = int(sys.argv[7]), int(sys.argv[8]), float(sys.argv[5])
 with tempfile.TemporaryDirectory() as d:
-    res = Trainer(sys.argv[2], sys.argv[4], 10**9, 0, Path(d) / "run", cfg, max_minutes=float(sys.argv[5]) / 60.0,
-                  log=lambda s: None).run()
+    res = Trainer(sys.argv[2], sys.argv[4], episodes, seed, Path(d) / "run", cfg,
+                  max_minutes=seconds / 60.0 if seconds > 0 else None, log=lambda s: None).run()
     text = (Path(d) / "run" / "metrics.csv").read_text()
 print(json.dumps({"episodes": res.episodes, "env_steps": res.env_steps, "updates": res.updates,
                   "wall_s": res.wall_s, "metrics_csv": text}))
@@ -122,15 +135,66 @@ def speed_after_warmup(metrics_csv: str) -> dict:
             "episodes_per_s": d["episodes"] / dt, "rows": len(post), "window_s": dt}
 
 
-def recipe_speed(code: Path, env: str, config: Path, variant: str, seconds: float, overrides: dict) -> dict:
-    """A real two-process training run of the code in folder ``code`` on ``config`` (with ``overrides``) for
-    ``seconds``, in a fresh interpreter; its speed after the warm-up."""
+def recipe_run(code: Path, env: str, config: Path, variant: str, overrides: dict, seconds: float = 0.0,
+               episodes: int = 10**9, seed: int = 0) -> dict:
+    """A real two-process training run of the code in folder ``code`` on ``config`` (with ``overrides``), for
+    ``seconds`` (0: no limit) or ``episodes``, in a fresh interpreter: its counters and ``metrics_csv``."""
     import subprocess
     out = subprocess.run([sys.executable, "-c", RECIPE_RUN, str(code), env, str(config), variant, str(seconds),
-                          json.dumps(overrides)], check=True, capture_output=True, text=True, cwd=str(code))
-    res = json.loads(out.stdout.strip().splitlines()[-1])
+                          json.dumps(overrides), str(episodes), str(seed)], check=True, capture_output=True,
+                         text=True, cwd=str(code))
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def recipe_speed(code: Path, env: str, config: Path, variant: str, seconds: float, overrides: dict) -> dict:
+    """:func:`recipe_run` for ``seconds``: its speed after the warm-up."""
+    res = recipe_run(code, env, config, variant, overrides, seconds=seconds)
     res.update(speed_after_warmup(res.pop("metrics_csv")))
     return res
+
+
+PARITY_KEYS = ("episode/success_rate", "episode/travel_m", "episode/return", "reward/intrinsic",
+               "train/critic_loss", "train/actor_loss", "train/alpha", "train/entropy", "train/q_mean")
+
+
+def last_rows(metrics_csv: str, n: int) -> dict:
+    """The mean of each :data:`PARITY_KEYS` column over the last ``n`` metrics rows."""
+    rows = [r.split(",") for r in metrics_csv.splitlines()]
+    col = {k: i for i, k in enumerate(rows[0])}
+    tail = rows[1:][-n:]
+    out = {}
+    for k in PARITY_KEYS:
+        vals = [float(r[col[k]]) for r in tail if r[col[k]] != ""]
+        out[k] = sum(vals) / len(vals) if vals else None
+    return out
+
+
+def parity(args) -> dict:
+    """Seeded runs of ``--episodes`` episodes of the old and the new code on ``--recipe``, seeds ``--seeds``: the
+    last rows' metrics side by side, and for each metric the old-vs-new gap beside the seed-to-seed spread."""
+    here = Path(__file__).resolve().parents[1]
+    over = {"warmup_steps": args.warmup, "log_every_episodes": args.log_every, "checkpoint_minutes": 1e5}
+    seeds = [int(x) for x in args.seeds.split(",")]
+    table = {}
+    for seed in seeds:
+        for name, code in (("old", Path(args.old)), ("new", here)):
+            r = recipe_run(code, args.env, Path(args.recipe).resolve(), args.variant, over, episodes=args.episodes,
+                           seed=seed)
+            table[f"{name}/seed{seed}"] = dict(last_rows(r["metrics_csv"], args.tail), updates=r["updates"],
+                                               env_steps=r["env_steps"])
+            print(f"  {name} seed {seed}: {json.dumps(table[f'{name}/seed{seed}'])}", flush=True)
+    verdict = {}
+    for k in PARITY_KEYS:
+        old = [table[f"old/seed{s}"][k] for s in seeds]
+        new = [table[f"new/seed{s}"][k] for s in seeds]
+        if None in old or None in new:
+            continue
+        spread = max(max(old) - min(old), max(new) - min(new))
+        gap = abs(statistics.mean(new) - statistics.mean(old))
+        verdict[k] = {"old_mean": statistics.mean(old), "new_mean": statistics.mean(new), "gap": gap,
+                      "seed_spread": spread, "within": gap <= spread}
+    return {"recipe": str(args.recipe), "env": args.env, "episodes": args.episodes, "seeds": seeds,
+            "overrides": over, "tail_rows": args.tail, "runs": table, "verdict": verdict}
 
 
 def old_vs_new(args) -> dict:
@@ -204,8 +268,26 @@ def main(argv=None) -> int:
     p.add_argument("--old", default=None, help="old-vs-new mode: a checkout of the old code (git worktree add DIR REV)")
     p.add_argument("--repeat-runs", type=int, default=1, help="old-vs-new mode: interleaved runs of each")
     p.add_argument("--log-every", type=int, default=8, help="old-vs-new mode: episodes per metrics row")
+    p.add_argument("--parity", action="store_true", help="with --recipe/--old: seeded runs of --episodes episodes "
+                   "of both codes, metrics against the seed-to-seed spread")
+    p.add_argument("--episodes", type=int, default=400, help="parity mode: episodes per run")
+    p.add_argument("--seeds", default="0,1", help="parity mode: training seeds")
+    p.add_argument("--tail", type=int, default=5, help="parity mode: metrics rows averaged at the end")
     args = p.parse_args(argv)
     torch.set_num_threads(1)
+    if args.recipe and args.parity:
+        if not args.old:
+            p.error("--parity needs --old DIR (a checkout of the old code)")
+        args.warmup = args.warmup if args.warmup != 5000 else 2048
+        res = parity(args)
+        print(f"{'metric':24s} {'old':>10s} {'new':>10s} {'|gap|':>10s} {'seed spread':>12s}  within")
+        for k, v in res["verdict"].items():
+            print(f"{k:24s} {v['old_mean']:10.4g} {v['new_mean']:10.4g} {v['gap']:10.3g} {v['seed_spread']:12.3g}  "
+                  f"{'yes' if v['within'] else 'NO'}")
+        if args.json:
+            Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+            Path(args.json).write_text(json.dumps(res, indent=1) + "\n")
+        return 0
     if args.recipe:
         if not args.old:
             p.error("--recipe needs --old DIR (a checkout of the old code)")

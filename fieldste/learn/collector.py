@@ -10,6 +10,7 @@ ends the process. The same seeds give the same run however long each side takes.
 from __future__ import annotations
 
 import dataclasses
+import os
 import pickle
 import traceback
 from typing import Any, Dict, NamedTuple, Optional
@@ -22,6 +23,9 @@ from fieldste.episode import keep_inside_batch
 from fieldste.features import with_lookahead
 from fieldste.learn.config import TrainConfig, variant_reward
 
+COLLECTOR_NICE = 10
+"""The collector process's niceness: it needs a fraction of a core per chunk, and the learner's two threads are the
+bottleneck (bench/bench_train.py: 200-207 against 179-203 env-steps/s at the default priority, interleaved runs)."""
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
 WRAPPED_LOG_STD_MAX = 0.4   # fieldste.learn.nets.WRAPPED_LOG_STD_MAX (this module runs without torch)
 
@@ -186,6 +190,10 @@ def collector_main(cmd_conn, out_conn, env_cfg: EnvConfig, cfg: TrainConfig, var
     # this process ends on "stop" or when the learner's end of the pipe closes (even after a SIGKILL).
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    try:   # the learner's threads are the bottleneck: this process takes the cores they leave
+        os.nice(COLLECTOR_NICE)
+    except OSError:  # pragma: no cover - not permitted here
+        pass
     try:
         c = Collector(env_cfg, cfg, variant, seed)
         if state is not None:

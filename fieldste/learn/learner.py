@@ -18,12 +18,19 @@ from __future__ import annotations
 
 import threading
 from concurrent.futures import Future, ThreadPoolExecutor
-from typing import Dict, List, Optional, Sequence, Tuple
+from typing import Callable, Dict, List, Optional, Sequence, Tuple, Union
 
 import torch
 
 from fieldste.learn.replay import Batch
 from fieldste.learn.sac import Agent, _Pending, actor_critic_step, bc_gradients, curiosity_step, prepare
+
+Rows = Union[Batch, Callable[[], Batch]]
+"""A minibatch, or a zero-argument callable that gathers it (``functools.partial(buffer.take, idx)``)."""
+
+
+def _rows(x: Optional[Rows]) -> Optional[Batch]:
+    return x() if callable(x) else x
 
 
 class LearnerStopped(RuntimeError):
@@ -59,8 +66,8 @@ class Learner:
             self._pool = None
 
     # ------------------------------------------------------------------------------------------ side thread
-    def _side_first(self, batch: Batch, demo: Optional[Batch]):
-        b, d = prepare(self.agent, batch, demo)
+    def _side_first(self, batch, demo):
+        b, d = prepare(self.agent, _rows(batch), _rows(demo))
         return (b, d), curiosity_step(self.agent, b)
 
     def _side_cloning(self, first: Future, steps: int, weight: float):
@@ -78,12 +85,13 @@ class Learner:
             self._stepped += 1
             self._cond.notify_all()
 
-    def run(self, work: Sequence[Tuple[Batch, Optional[Batch], float]]) -> List[Dict[str, float]]:
+    def run(self, work: Sequence[Tuple[Rows, Optional[Rows], float]]) -> List[Dict[str, float]]:
         """One update per ``(batch, demo, bc_weight)`` in order (``demo`` None or a weight of 0: no cloning);
-        returns each update's metrics."""
+        ``batch`` and ``demo`` are Batches or zero-argument callables returning one (the side thread gathers the
+        rows then). Returns each update's metrics."""
         if self._pool is None:
             from fieldste.learn.sac import sac_update
-            return [sac_update(self.agent, b, d, w) for b, d, w in work]
+            return [sac_update(self.agent, _rows(b), _rows(d), w) for b, d, w in work]
         agent = self.agent
         jobs = []
         self._stopped, self._stepped = False, 0

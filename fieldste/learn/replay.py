@@ -62,9 +62,17 @@ class ReplayBuffer:
         self.added += int(n)
 
     def sample(self, n: int, rng: np.random.Generator) -> Batch:
+        """``n`` transitions drawn uniformly: :meth:`take` of :meth:`indices`."""
+        return self.take(self.indices(n, rng))
+
+    def indices(self, n: int, rng: np.random.Generator) -> np.ndarray:
+        """The rows of a uniform minibatch of ``n`` (the random draw of :meth:`sample`)."""
         if self.size == 0:
             raise ValueError("cannot sample from an empty replay buffer")
-        idx = rng.integers(0, self.size, size=n)
+        return rng.integers(0, self.size, size=n)
+
+    def take(self, idx: np.ndarray) -> Batch:
+        """The transitions at rows ``idx`` (copies)."""
         return Batch(self.obs[idx], self.action[idx], self.reward[idx], self.next_obs[idx], self.terminated[idx])
 
     # ------------------------------------------------------------------------------------------ checkpoints

@@ -14,6 +14,7 @@ from __future__ import annotations
 import collections
 import csv
 import datetime
+import functools
 import hashlib
 import json
 import math
@@ -389,8 +390,8 @@ class Trainer:
                 c["next_row"] += cfg.log_every_episodes
 
     def _learn(self) -> None:
-        """The updates the credit allows: their minibatches drawn in order (per update the demonstrations, then
-        the replay rows), then run by the learner's threads."""
+        """The updates the credit allows: their minibatches drawn in order (per update the demonstrations' rows,
+        then the replay's), gathered and run by the learner's threads."""
         n = int(math.floor(self.c["credit"]))
         self.c["credit"] -= n
         cfg = self.cfg
@@ -400,8 +401,8 @@ class Trainer:
             if self.demo is not None and len(self.demo) > 0:
                 w = cfg.bc_weight_at(self.agent.n_updates + i)
                 if w > 0:
-                    demo = self.demo.sample(cfg.batch_size, self.rng)
-            work.append((self.replay.sample(cfg.batch_size, self.rng), demo, w))
+                    demo = functools.partial(self.demo.take, self.demo.indices(cfg.batch_size, self.rng))
+            work.append((functools.partial(self.replay.take, self.replay.indices(cfg.batch_size, self.rng)), demo, w))
         for m in self.learner.run(work):
             for k, v in m.items():
                 self.acc[k] = self.acc.get(k, 0.0) + v
