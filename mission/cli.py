@@ -358,7 +358,8 @@ def _train_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the scenarios, the filters and the networks")
     p.add_argument("--out", required=True, help="run folder (runs/train/NAME)")
     p.add_argument("--envs", type=int, default=None, help="parallel scenarios B (default: the config's, 16)")
-    p.add_argument("--config", default=None, help="training config YAML (default: Table II defaults)")
+    p.add_argument("--config", default=None, help="training config YAML (default: the Table II defaults, the "
+                   "paper's recipe, feature layout 2; the shipped models: fieldste/configs/train-sac-phase.yaml)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
     p.add_argument("--max-minutes", type=float, default=None, help="wall-clock budget; ends with a checkpoint")
     p.add_argument("--init-from", default=None, metavar="CKPT",
@@ -383,7 +384,8 @@ def _train_run(args: argparse.Namespace) -> int:
         cfg = dataclasses.replace(cfg or load_train_config(None), envs=args.envs)
     try:
         trainer = Trainer(args.env, args.variant, args.episodes, args.seed, args.out, cfg, args.resume,
-                          args.max_minutes, log=lambda line: print(line, flush=True), init_from=args.init_from)
+                          args.max_minutes, log=lambda line: print(line, flush=True), init_from=args.init_from,
+                          config_name=args.config)
         result = trainer.run()
     except (TrainError, CheckpointError) as exc:
         print(f"fieldste train: error: {exc}", file=sys.stderr)
@@ -420,8 +422,18 @@ def _export_run(args: argparse.Namespace) -> int:
     except (CheckpointError, PolicyModelError) as exc:
         print(f"fieldste export: error: {exc}", file=sys.stderr)
         return 2
-    print(json.dumps({"onnx": args.out, **meta}))
+    print(export_sentence(args.out, meta))
     return 0
+
+
+def export_sentence(out: str, meta: dict) -> str:
+    """What ``fieldste export`` says: the file, what it holds, and what it reads and writes."""
+    episodes = meta.get("fieldste.episodes") or "?"
+    return (f"fieldste export: wrote {out}: the {meta.get('fieldste.actor', 'actor')} of a "
+            f"{meta.get('fieldste.variant', '?')} run on {meta.get('fieldste.env', '?')} (seed "
+            f"{meta.get('fieldste.seed', '?')}, {episodes} episodes); it reads feature layout "
+            f"{meta.get('fieldste.feature_layout', '?')} ({meta.get('fieldste.obs_size', '?')} inputs) and writes a "
+            f"{meta.get('fieldste.action', '?')}")
 
 
 command("export", "export a trained policy to ONNX for the robot",

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import collections
 import csv
+import dataclasses
 import datetime
 import functools
 import hashlib
@@ -127,8 +128,9 @@ class Trainer:
     def __init__(self, env: str, variant: str, episodes: int, seed: int, out: str | Path,
                  cfg: Optional[TrainConfig] = None, resume: bool = False, max_minutes: Optional[float] = None,
                  log: Callable[[str], None] = print, clock: Callable[[], float] = time.monotonic,
-                 init_from: Optional[str | Path] = None):
+                 init_from: Optional[str | Path] = None, config_name: Optional[str] = None):
         check_variant(variant)
+        self.config_name = config_name   # the --config file the cfg came from (None: the defaults), for the log
         if episodes < 1:
             raise ConfigError(f"--episodes must be >= 1, got {episodes}")
         if max_minutes is not None and not max_minutes > 0:
@@ -352,7 +354,7 @@ class Trainer:
         a = self.agent
         m = self._last_metrics
         travel = s.get("episode/travel_m")
-        parts = [f"ep {self.c['episodes']}/{self.episodes_target}", f"{eps:.2f} ep/s",
+        parts = [f"ep {min(self.c['episodes'], self.episodes_target)}/{self.episodes_target}", f"{eps:.2f} ep/s",
                  f"{sp['speed/env_steps_per_s']:.0f} env-steps/s", f"{sp['speed/updates_per_s']:.1f} upd/s",
                  f"SR(100) {100 * s['episode/success_rate']:.1f}%" if s else "SR(100) -",
                  f"MTD(100) {travel:.1f} m" if travel is not None else "MTD(100) -",
@@ -424,6 +426,7 @@ class Trainer:
             raise
         self._wall0 = float(self.c["wall_s"])
         self._header()
+        self.log(self._first_line())
         self._last_metrics: Dict[str, float] = {}
         self._speed_t, self._speed_env, self._speed_upd, self._speed_ep = (
             self.clock(), self.c["env_steps"], self.c["updates"], self.c["episodes"])
@@ -459,8 +462,12 @@ class Trainer:
                         last_progress = now
                     self.collector.send("collect", self._weights())
                     self._learn()
+            if reason == "done" and self.c["csv_rows"] == 0 and self.window["success"]:
+                self._row()    # a run shorter than log_every_episodes: one row, so that metrics.csv has numbers
             self._progress()
             self._checkpoint()
+            if self.c["updates"] == 0:
+                self.log(self._no_update_warning())
         finally:
             for s, handler in previous.items():
                 signal.signal(s, handler)
@@ -468,6 +475,32 @@ class Trainer:
             self.collector.close()
         return TrainResult(reason, int(self.c["episodes"]), int(self.c["env_steps"]), int(self.c["updates"]),
                            self._wall(), self.ckpt_path)
+
+    def _first_line(self) -> str:
+        """What the run trains: the recipe (the config file, or the Table II defaults), the feature layout and
+        the update schedule."""
+        cfg = self.cfg
+        run_keys = ("envs", "chunk_steps", "learner_threads", "checkpoint_minutes", "log_every_episodes",
+                    "progress_seconds")
+        defaults = dataclasses.replace(TrainConfig(), **{k: getattr(cfg, k) for k in run_keys})
+        if self.config_name:
+            recipe = f"config {self.config_name}"
+        elif cfg == defaults:
+            recipe = ("the Table II defaults (the paper's recipe; the shipped models' is --config "
+                      "fieldste/configs/train-sac-phase.yaml, feature layout 3)")
+        else:
+            recipe = "a training config given without a file"
+        what = "resumes" if self._state is not None else "trains"
+        return (f"{self.out}: {what} {self.variant} on {self.env_cfg.name} with {recipe}: feature layout "
+                f"{feature_layout(self.env_cfg.features.lookahead)} ({self.obs_size} inputs), "
+                f"{cfg.n_particles} particles, {cfg.warmup_steps} warm-up env-steps ({cfg.warmup_policy}), "
+                f"{cfg.updates_per_step:g} updates per env-step, {self.episodes_target} episodes")
+
+    def _no_update_warning(self) -> str:
+        left = max(self.cfg.warmup_steps - int(self.c["env_steps"]), 0)
+        return (f"warning: the run made no update: it ended after {self.c['env_steps']} env-steps, with "
+                f"{left} of the {self.cfg.warmup_steps} warm-up env-steps left (raise --episodes, or lower "
+                f"warmup_steps in the --config); the policy is untrained")
 
     def _wall_since_start(self) -> float:
         return self.clock() - self._t0

@@ -21,7 +21,7 @@ pytest.importorskip("onnx")
 
 from fieldste.config import load_env_config  # noqa: E402
 from fieldste.learn import checkpoint as ckpt  # noqa: E402
-from fieldste.learn.config import TRAIN_CONFIG_DIR, load_train_config  # noqa: E402
+from fieldste.learn.config import TRAIN_CONFIG_DIR, TrainConfig, load_train_config  # noqa: E402
 from fieldste.learn.trainer import Trainer, TrainError  # noqa: E402
 
 SMOKE = str(TRAIN_CONFIG_DIR / "train-smoke.yaml")
@@ -446,3 +446,39 @@ def test_a_learning_curve_keeps_every_tick_label_inside_the_image(tmp_path):
     img = imread(png)[..., :3]
     for edge in (img[:, -1], img[:, 0], img[0], img[-1]):
         assert edge.min() > 0.95, "a label reaches the image's edge"
+
+
+# ------------------------------------------------------------------------------------------------ what a run says
+def test_a_run_says_what_it_trains_and_warns_when_it_ends_before_its_first_update(tmp_path):
+    """The first line names the recipe (the defaults are the paper's Table II; a --config file by name), the
+    feature layout and its input count; a run that ends inside its warm-up says so, with the warm-up steps left;
+    a run shorter than one metrics row still writes one; the progress line never reads past the target."""
+    import dataclasses
+    lines = []
+    cfg = dataclasses.replace(load_train_config(SMOKE), warmup_steps=100_000, log_every_episodes=1000)
+    res = Trainer("lab", "cig-sac", 3, 0, tmp_path / "warm", cfg, log=lines.append, config_name=SMOKE).run()
+    assert res.updates == 0 and res.episodes >= 3
+    assert lines[0].startswith(f"{tmp_path / 'warm'}: trains cig-sac on lab with config {SMOKE}: feature layout 2 "
+                               f"(37 inputs)")
+    left = 100_000 - res.env_steps
+    assert lines[-1] == (f"warning: the run made no update: it ended after {res.env_steps} env-steps, with {left} of "
+                         f"the 100000 warm-up env-steps left (raise --episodes, or lower warmup_steps in the "
+                         f"--config); the policy is untrained")
+    progress = [ln for ln in lines if ln.startswith("ep ")]
+    assert progress and all(ln.startswith("ep 3/3 ") for ln in progress[-1:])
+    rows = (tmp_path / "warm" / "metrics.csv").read_text().splitlines()
+    assert len(rows) == 2 and rows[1].split(",")[0] == str(res.episodes)
+    for name, c, says in (("defaults", TrainConfig(envs=2, chunk_steps=1), "with the Table II defaults (the "
+                           "paper's recipe; the shipped models' is --config fieldste/configs/train-sac-phase.yaml"),
+                          ("other", dataclasses.replace(cfg, envs=2), "with a training config given without a file")):
+        lines.clear()
+        Trainer("lab", "cig-sac", 1, 0, tmp_path / name, c, log=lines.append, max_minutes=0.001).run()
+        assert says in lines[0], lines[0]
+
+
+def test_export_says_what_it_wrote(trained, tmp_path):
+    out = _cli("export", str(trained / "checkpoint.pt"), "--out", str(tmp_path / "m.onnx"))
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == (f"fieldste export: wrote {tmp_path / 'm.onnx'}: the actor of a cig-sac run on lab "
+                                  f"(seed 0, {_episodes(trained)} episodes); it reads feature layout 2 (37 inputs) "
+                                  f"and writes a direction")
