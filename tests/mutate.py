@@ -61,8 +61,10 @@ TESTS: Dict[str, Tuple[str, ...]] = {
     "mission/failsafe.py": ("tests/mission/test_failsafe.py", "tests/mission/test_docs.py"),
     "mission/phases.py": ("tests/mission/test_phases.py", "tests/mission/test_docs.py"),
     # the training code (issue 15: new code comes with tests a mutation run cannot slip past); needs torch
-    "fieldste/learn/sac.py": ("tests/learn/test_sac.py",),
+    "fieldste/learn/sac.py": ("tests/learn/test_sac.py", "tests/learn/test_learner.py"),
     "fieldste/learn/nets.py": ("tests/learn/test_nets.py",),
+    "fieldste/learn/learner.py": ("tests/learn/test_learner.py",),
+    "fieldste/learn/replay.py": ("tests/learn/test_replay.py", "tests/learn/test_learner.py"),
 }
 
 OPERATORS = ("cmp_flip", "arith_swap", "num_inc", "num_dec", "num_neg", "bool_flip", "not_cond", "andor_swap",

@@ -95,3 +95,26 @@ def test_an_error_in_the_update_reaches_the_caller_and_leaves_the_side_thread_id
 def test_learner_threads_are_one_or_two():
     with pytest.raises(ValueError, match="1 or 2"):
         Learner(_recipe_agent(), threads=3)
+
+
+def test_a_state_from_before_the_update_had_its_own_streams_still_loads():
+    """A checkpoint written by ff4d9b2 has no ``rng`` in its agent state: it loads, and the agent keeps the
+    streams its own seed gave it."""
+    a, b = _recipe_agent(1), _recipe_agent(2)
+    sac_update(a, *_work(1, 37, [2.0])[0])
+    old = copy.deepcopy(a.state_dict())
+    del old["rng"]
+    before = b.actor_rng.get_state()
+    b.load_state_dict(old)
+    assert torch.equal(b.actor_rng.get_state(), before) and b.n_updates == a.n_updates
+    assert torch.equal(b.actor.mean.weight, a.actor.mean.weight)
+
+
+def test_the_rows_may_be_gathered_by_the_side_thread():
+    """Work items given as callables (the trainer's ``partial(buffer.take, idx)``) give the same updates."""
+    a, b = _recipe_agent(3), _recipe_agent(3)
+    work = _work(3, 37, [2.0, 0.0, 1.0])
+    lazy = [((lambda x=bt: x), (lambda y=d: y), w) for bt, d, w in work]
+    with Learner(a, threads=2) as la, Learner(b, threads=2) as lb:
+        assert la.run(work) == lb.run(lazy)
+    _same_state(a, b)

@@ -53,3 +53,21 @@ def test_state_dict_round_trip_restores_contents_and_position():
 def test_empty_buffer_refuses_to_sample():
     with pytest.raises(ValueError, match="empty"):
         ReplayBuffer(4, 3, 2).sample(1, np.random.default_rng(0))
+
+
+def test_a_sample_is_the_rows_of_its_indices():
+    """``sample`` = ``take(indices(...))`` with the same draw: the trainer draws the indices in its thread and the
+    learner's side thread gathers them."""
+    import numpy as np
+
+    from fieldste.learn.replay import ReplayBuffer
+    buf = ReplayBuffer(50, 3, 2)
+    rng = np.random.default_rng(0)
+    buf.add(rng.random((40, 3)), rng.random((40, 2)), rng.random(40), rng.random((40, 3)), rng.random(40) < 0.5)
+    a = buf.sample(16, np.random.default_rng(7))
+    idx = buf.indices(16, np.random.default_rng(7))
+    assert idx.max() < 40
+    b = buf.take(idx)
+    for x, y in zip(a, b):
+        np.testing.assert_array_equal(x, y)
+    np.testing.assert_array_equal(b.obs, buf.obs[idx])
