@@ -13,6 +13,7 @@ import json
 import math
 import sys
 import time
+import warnings
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Dict, List, Optional, Sequence, Tuple, Union
@@ -113,7 +114,10 @@ def _run_chunk(args) -> List[Dict]:
     except ImportError:  # pragma: no cover - threadpoolctl ships with scikit-learn
         limiter = None
     cfg = load_env_config(env) if isinstance(env, str) else env
-    policy = make_policy(policy_name, cfg, **policy_kwargs)
+    from fieldste.onnx_policy import ModelEnvWarning
+    with warnings.catch_warnings():    # the probe in evaluate() said it once; not again per chunk
+        warnings.simplefilter("ignore", ModelEnvWarning)
+        policy = make_policy(policy_name, cfg, **policy_kwargs)
     out = []
     for index, sc in items:
         r = run_episode(cfg, sc, policy, filter_rng(seed, index))
@@ -219,6 +223,10 @@ def evaluate(env: str, policy: str, scenarios: Sequence[Scenario], seed: int, wo
     out = summarise(env, policy, seed, results)
     out["max_steps"] = cfg.max_steps
     out["step_m"] = cfg.step_m
+    if getattr(probe, "allow_other_env", False):   # a deliberate transfer test, recorded with its reason
+        out["allow_other_env"] = True
+        out["model_env"] = probe.model_env
+        out["other_env"] = probe.other_env
     headings = getattr(probe, "headings", None)
     if headings is not None:
         out["headings"] = len(headings)

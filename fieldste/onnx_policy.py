@@ -9,18 +9,25 @@ The model is checked at construction: a missing file, a file onnxruntime cannot 
 feature layout version (metadata ``fieldste.feature_layout``), no ``obs`` input, a wrong feature size or dtype, or an
 output of another shape raise :class:`PolicyModelError` naming the file and
 the expected versus actual value, so a mission fails at start-up, not at its first step.
+
+The model must also fit the env it runs in (:func:`env_mismatch`): its metadata ``fieldste.env`` names the env it
+was trained for, and ``fieldste.area_m`` and ``fieldste.step_m`` (recorded by newer exports; for a model of an
+embedded env without them, that env's own) its geometry; another env name, area or step length is refused
+naming both envs, unless the caller passes ``allow_other_env=True`` (a deliberate transfer test, which callers log).
+A model without ``fieldste.env`` (an older export) still loads, with one :class:`ModelEnvWarning`.
 """
 
 from __future__ import annotations
 
 import hashlib
 import math
+import warnings
 from pathlib import Path
-from typing import Optional, Sequence
+from typing import Dict, Optional, Sequence, Tuple
 
 import numpy as np
 
-from fieldste.config import EnvConfig
+from fieldste.config import ENV_NAMES, ConfigError, EnvConfig, load_env_config
 from fieldste.episode import GUARD_STEP_DEG, keep_inside_batch  # noqa: F401 (GUARD_STEP_DEG re-exported)
 from fieldste.features import FEATURE_LAYOUT, LAYOUTS, LOOKAHEAD_LAYOUT, BeliefFeatures, feature_size, with_lookahead
 from fieldste.filter import ParticleFilter
@@ -30,8 +37,87 @@ LAYOUT_KEY = "fieldste.feature_layout"
 """ONNX metadata key holding the :data:`fieldste.features.FEATURE_LAYOUT` a model was built for."""
 
 
+ENV_KEY = "fieldste.env"
+"""ONNX metadata key holding the name of the env a model was trained for (``EnvConfig.name``)."""
+AREA_KEY = "fieldste.area_m"
+"""ONNX metadata key holding the training env's area, ``"W,H"`` in m (newer exports)."""
+STEP_KEY = "fieldste.step_m"
+"""ONNX metadata key holding the training env's step length in m (newer exports)."""
+
+
 class PolicyModelError(ValueError):
-    """An ONNX policy model that is missing, unreadable or does not fit the feature vector."""
+    """An ONNX policy model that is missing, unreadable, does not fit the feature vector or another env's."""
+
+
+class ModelEnvWarning(UserWarning):
+    """A model that does not say which env it was trained for (an older export), or one run on purpose in another
+    env (``allow_other_env``)."""
+
+
+def input_sizes_text(cfg: EnvConfig) -> str:
+    """The model input sizes ``cfg`` reads, per feature layout: ``[N, 53] (feature layout 3, with look-ahead, the
+    shipped models') or [N, 37] (layout 2)``."""
+    k = cfg.features.n_components
+    return (f"{INPUT_NAME!r} float32 [N, {feature_size(k, True)}] (feature layout {LOOKAHEAD_LAYOUT}, with "
+            f"look-ahead, the shipped models') or [N, {feature_size(k)}] (layout {FEATURE_LAYOUT}), for K = {k}")
+
+
+def _geometry_text(area_m: Optional[Sequence[float]], step_m: Optional[float]) -> str:
+    parts = []
+    if area_m is not None:
+        parts.append(f"{float(area_m[0]):g} m x {float(area_m[1]):g} m")
+    if step_m is not None:
+        parts.append(f"{float(step_m):g} m steps")
+    return f" ({', '.join(parts)})" if parts else ""
+
+
+def model_geometry(meta: Dict[str, str]) -> Tuple[Optional[Tuple[float, float]], Optional[float]]:
+    """(area_m, step_m) of the env a model was trained for: recorded in its metadata (:data:`AREA_KEY`,
+    :data:`STEP_KEY`), else those of the embedded env its :data:`ENV_KEY` names, else None."""
+    area: Optional[Tuple[float, float]] = None
+    step: Optional[float] = None
+    env = meta.get(ENV_KEY)
+    if env in ENV_NAMES and (AREA_KEY not in meta or STEP_KEY not in meta):
+        try:
+            known = load_env_config(str(env))
+            area, step = (float(known.area_m[0]), float(known.area_m[1])), float(known.step_m)
+        except ConfigError:  # pragma: no cover - the embedded configs load
+            pass
+    try:
+        if AREA_KEY in meta:
+            w, h = (float(v) for v in str(meta[AREA_KEY]).split(","))
+            area = (w, h)
+        if STEP_KEY in meta:
+            step = float(meta[STEP_KEY])
+    except ValueError:
+        raise PolicyModelError(f"unreadable env geometry in the model's metadata: {AREA_KEY} "
+                               f"{meta.get(AREA_KEY)!r}, {STEP_KEY} {meta.get(STEP_KEY)!r}") from None
+    return area, step
+
+
+def _and(items: Sequence[str]) -> str:
+    return items[0] if len(items) == 1 else f"{', '.join(items[:-1])} and {items[-1]}"
+
+
+def env_mismatch(meta: Dict[str, str], cfg: EnvConfig) -> Optional[str]:
+    """Why a model with ONNX metadata ``meta`` does not fit env ``cfg`` (its name, area or step length differ), naming
+    both envs; None when it fits or the model does not say (no :data:`ENV_KEY`)."""
+    env = meta.get(ENV_KEY)
+    if env is None:
+        return None
+    area, step = model_geometry(meta)
+    diffs = []
+    if str(env) != cfg.name:
+        diffs.append("env name")
+    if area is not None and not np.allclose(area, cfg.area_m, rtol=1e-6, atol=1e-9):
+        diffs.append("area")
+    if step is not None and not math.isclose(step, cfg.step_m, rel_tol=1e-6, abs_tol=1e-9):
+        diffs.append("step length")
+    if not diffs:
+        return None
+    return (f"trained for env {env}{_geometry_text(area, step)}, asked to run in env {cfg.name}"
+            f"{_geometry_text(cfg.area_m, cfg.step_m)}: the {_and(diffs)} "
+            f"{'differs' if len(diffs) == 1 else 'differ'}")
 
 
 def _dim_text(d) -> str:
@@ -44,14 +130,15 @@ class OnnxPolicy:
     name = "onnx"
 
     def __init__(self, model_path: str | Path, cfg: EnvConfig, rng: Optional[np.random.Generator] = None,
-                 intra_op_threads: int = 1):
+                 intra_op_threads: int = 1, allow_other_env: bool = False):
         path = Path(model_path)
         self.model_path = path
         self.cfg = cfg
+        self.allow_other_env = bool(allow_other_env)
         self.n_features = feature_size(cfg.features.n_components)
         if not path.is_file():
-            raise PolicyModelError(f"ONNX policy model not found: {path} (expected a .onnx file taking "
-                                   f"{INPUT_NAME!r} float32 [N, {self.n_features}])")
+            raise PolicyModelError(f"ONNX policy model not found: {path} (expected a .onnx file for env {cfg.name} "
+                                   f"taking {input_sizes_text(cfg)})")
         data = path.read_bytes()
         self.sha256 = hashlib.sha256(data).hexdigest()
         import onnxruntime as ort  # runtime dependency; imported here so fieldste imports without it
@@ -77,6 +164,8 @@ class OnnxPolicy:
                                    f"features'); retrain or export the model for layout {FEATURE_LAYOUT} or "
                                    f"{LOOKAHEAD_LAYOUT}")
         self.layout = int(layout)
+        self.model_env: Optional[str] = meta.get(ENV_KEY)
+        self.other_env = self._check_env(path, meta, cfg)
         lookahead = self.layout == LOOKAHEAD_LAYOUT   # the model says which features it reads
         cfg = with_lookahead(cfg, lookahead)
         self.cfg = cfg
@@ -111,6 +200,27 @@ class OnnxPolicy:
         self.output_kind = "heading" if out.shape[1] == 1 else "vector"
         self.features = BeliefFeatures(cfg, 1, rng if rng is not None else np.random.default_rng(0))
         self.last_obs: Optional[np.ndarray] = None
+
+    def _check_env(self, path: Path, meta: Dict[str, str], cfg: EnvConfig) -> Optional[str]:
+        """The env check at construction: raise for a model of another env (unless ``allow_other_env``), warn for
+        one that does not say; returns the mismatch text when allowed, else None."""
+        n = feature_size(cfg.features.n_components, self.layout == LOOKAHEAD_LAYOUT)
+        needs = (f"env {cfg.name} gives a layout-{self.layout} model {INPUT_NAME!r} float32 [N, {n}] (K = "
+                 f"{cfg.features.n_components})")
+        if ENV_KEY not in meta:
+            warnings.warn(ModelEnvWarning(f"{path}: the model does not say which env it was trained for (no "
+                                          f"{ENV_KEY!r} metadata, an older export); running it in env {cfg.name} "
+                                          f"unchecked"), stacklevel=3)
+            return None
+        why = env_mismatch(meta, cfg)
+        if why is None:
+            return None
+        if not self.allow_other_env:
+            raise PolicyModelError(f"{path}: {why}; {needs}. Use a model trained for env {cfg.name}, or, for a "
+                                   f"deliberate transfer test, pass --allow-other-env (policy.allow_other_env: "
+                                   f"true in a mission config)")
+        warnings.warn(ModelEnvWarning(f"{path}: {why}; run anyway (allow_other_env)"), stacklevel=3)
+        return why
 
     def _run(self, obs: np.ndarray) -> np.ndarray:
         return np.asarray(self.session.run([self.output_name], {INPUT_NAME: obs})[0])

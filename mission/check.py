@@ -29,7 +29,9 @@ def check_drivers(cfg: MissionConfig) -> List[ProbeResult]:
     try:
         pol, info = make_mission_policy(cfg, env)
         out.append(ProbeResult("policy", True, f"{info['name']}" + (f" sha256 {info['model_sha256'][:12]}"
-                                                                     if info.get("model_sha256") else "")))
+                                                                     if info.get("model_sha256") else "")
+                               + (f"; a model of env {info['model_env']} run in env {env.name} on purpose "
+                                  f"(allow_other_env)" if info.get("other_env") else "")))
     except ValueError as exc:
         out.append(ProbeResult("policy", False, str(exc)))
     rig = build_rig(cfg, env)

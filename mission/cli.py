@@ -9,10 +9,12 @@ print one clear line and exit with status 2.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
+import warnings
 from pathlib import Path
-from typing import Callable, Dict, List, Optional, Tuple
+from typing import Callable, Dict, Iterator, List, Optional, Tuple
 
 from fieldste.config import ENV_NAMES, ConfigError
 from fieldste.scenarios import ScenarioError
@@ -107,6 +109,8 @@ def _evaluate_args(p: argparse.ArgumentParser) -> None:
                    help="override the config's step limit (Park et al. test information policies over 150)")
     p.add_argument("--compare", default=None, metavar="MAT",
                    help="Park et al.'s per-episode results (their test_data.mat) to compare with, episode by episode")
+    from mission.config import add_allow_other_env
+    add_allow_other_env(p, "the output JSON")
 
 
 def _evaluate_run(args: argparse.Namespace) -> int:
@@ -122,6 +126,8 @@ def _evaluate_run(args: argparse.Namespace) -> int:
         require_matplotlib()                          # no matplotlib: say so before the run, not after it
     scs = load_scenarios_for(args.env, args.episodes, args.seed, args.scenarios)
     kwargs = {"n_headings": args.headings} if args.headings is not None else {}
+    if args.allow_other_env and args.policy.startswith("onnx:"):
+        kwargs["allow_other_env"] = True
     if args.max_steps is not None:
         _positive("--max-steps", args.max_steps)
     theirs = None
@@ -461,12 +467,31 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+@contextlib.contextmanager
+def one_line_model_warnings(prefix: str) -> Iterator[None]:
+    """Show a :class:`fieldste.onnx_policy.ModelEnvWarning` as one line, ``PREFIX: warning: TEXT``, on stderr
+    (other warnings as Python shows them). The class is matched by name: importing fieldste.onnx_policy here would
+    add a second to every command."""
+    with warnings.catch_warnings():
+        shown = warnings.showwarning
+
+        def show(message, category, filename, lineno, file=None, line=None):
+            if any(c.__name__ == "ModelEnvWarning" and c.__module__ == "fieldste.onnx_policy"
+                   for c in category.__mro__):
+                print(f"{prefix}: warning: {message}", file=sys.stderr)
+            else:
+                shown(message, category, filename, lineno, file, line)
+        warnings.showwarning = show
+        yield
+
+
 def main(argv: Optional[List[str]] = None) -> int:
     from fieldste.cluster import ClusterError
     from mission.plot import PlotUnavailable
     args = build_parser().parse_args(argv)
     try:
-        return COMMANDS[args.command][2](args)
+        with one_line_model_warnings(f"fieldste {args.command}"):
+            return COMMANDS[args.command][2](args)
     except (ConfigError, ScenarioError, ValueError, FileNotFoundError, PlotUnavailable, ClusterError) as exc:
         print(f"fieldste {args.command}: error: {exc}", file=sys.stderr)
         return 2

@@ -97,6 +97,8 @@ class PolicyConfig:
     #: the ONNX model of the onnx policy (relative: to the config file, else the working folder)
     model_path: Optional[str] = None
     n_headings: int = rng_field(8, lo=1, hi=360, doc="candidate headings of the information policies")
+    #: run an onnx model in an env other than the one it was trained for (a transfer test; logged)
+    allow_other_env: bool = False
 
     def validate(self, path: str) -> None:
         if self.name == "onnx" and not self.model_path:
@@ -373,6 +375,20 @@ def policy_label(name: Optional[str], model_path: Optional[str] = None) -> str:
     if name == "onnx" and model_path:
         return f"onnx ({Path(str(model_path)).name})"
     return str(name)
+
+
+def add_allow_other_env(p, recorded_in: str) -> None:
+    """``--allow-other-env`` on the argparse parser ``p`` of a command that loads an ONNX model."""
+    p.add_argument("--allow-other-env", action="store_true",
+                   help="run an ONNX model in an env other than the one it was trained for (its metadata "
+                        f"fieldste.env, area, step length): a deliberate transfer test, recorded in {recorded_in}")
+
+
+def with_allow_other_env(cfg: MissionConfig, allow: bool) -> MissionConfig:
+    """``cfg`` with ``policy.allow_other_env`` set by ``--allow-other-env`` (False keeps the config's)."""
+    if not allow:
+        return cfg
+    return dataclasses.replace(cfg, policy=dataclasses.replace(cfg.policy, allow_other_env=True))
 
 
 def policy_from_flag(text: str) -> PolicyConfig:

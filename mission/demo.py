@@ -26,11 +26,13 @@ from fieldste.config import ConfigError, to_dict
 from mission import exits
 from mission.config import (
     MissionConfig,
+    add_allow_other_env,
     default_mission_config,
     load_mission_config,
     mission_config_from_dict,
     policy_from_flag,
     policy_label,
+    with_allow_other_env,
 )
 from mission.exits import Interrupted, stop_signals
 from mission.launch import describe_run
@@ -151,7 +153,8 @@ def _refuse_real(cfg: MissionConfig, config: Optional[str]) -> None:
 def run_demo(hil: bool = False, seed: Optional[int] = None, out: Optional[str] = None,
              config: Optional[str] = None, max_steps: Optional[int] = None, stream: Optional[TextIO] = None,
              cfg: Optional[MissionConfig] = None, telemetry: Optional[str] = None,
-             realtime: Optional[float] = None, policy: Optional[str] = None) -> Tuple[MissionResult, Path]:
+             realtime: Optional[float] = None, policy: Optional[str] = None,
+             allow_other_env: bool = False) -> Tuple[MissionResult, Path]:
     """Run the demo mission; returns the result and the run folder. ``telemetry``: a Zenoh endpoint the demo
     listens on and publishes telemetry to (``fieldste monitor --connect`` it); ``realtime``: simulated seconds
     per wall second (1: real time) for a simulated clock; ``policy``: ``infotaxis``, ``entrotaxis``, ``vartaxis`` or
@@ -167,6 +170,7 @@ def run_demo(hil: bool = False, seed: Optional[int] = None, out: Optional[str] =
         cfg = dataclasses.replace(cfg, policy=policy_from_flag(policy))
     if seed is not None:
         cfg = dataclasses.replace(cfg, seed=int(seed))
+    cfg = with_allow_other_env(cfg, allow_other_env)   # --allow-other-env: recorded in the log header's config
     if hil:
         cfg = hil_config(cfg, max_steps)
     elif max_steps is not None:
@@ -256,6 +260,7 @@ def add_arguments(p) -> None:
                         f"`fieldste monitor`; use with --realtime")
     p.add_argument("--realtime", default=None, metavar="FACTOR", type=float, nargs="?", const=1.0,
                    help="pace the simulated clock at FACTOR x real time (default 1) so a monitor can follow")
+    add_allow_other_env(p, "the mission log header")
 
 
 def run_cli(args) -> int:
@@ -265,7 +270,7 @@ def run_cli(args) -> int:
         with stop_signals():
             result, _ = run_demo(hil=args.hil, seed=args.seed, out=args.out, config=args.config,
                                  max_steps=args.max_steps, telemetry=args.telemetry, realtime=args.realtime,
-                                 policy=args.policy)
+                                 policy=args.policy, allow_other_env=args.allow_other_env)
     except Interrupted as exc:
         sys.stderr.write(f"fieldste demo: interrupted by {exc.name}: the base was stopped and the log records it; "
                          f"resume with: fieldste mission --resume {exc.log_path}\n")

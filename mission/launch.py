@@ -25,7 +25,7 @@ from typing import Any, Callable, Dict, Optional, Tuple
 
 from drivers.interfaces import Clock
 from fieldste.scenarios import Scenario, ScenarioError
-from mission.config import MissionConfig
+from mission.config import MissionConfig, add_allow_other_env, with_allow_other_env
 from mission.exits import Interrupted
 from mission.log import LOG_NAME, LogContents, LogError, MissionLog, has_complete_record, read_log
 from mission.rig import build_rig
@@ -277,6 +277,7 @@ def add_arguments(p) -> None:
     p.add_argument("--resume-after-crash", default=None, metavar="FILE",
                    help="FILE holds the running mission's log path; if it is there at start (the last run "
                         "crashed), resume that log instead of starting a new mission (the service unit)")
+    add_allow_other_env(p, "the mission log header (a resumed mission keeps its log's setting)")
 
 
 def _err(text: str) -> None:
@@ -308,6 +309,7 @@ def run_cli(args) -> int:
     from mission.config import default_mission_config, load_mission_config
     from mission.demo import ProgressPrinter
     cfg = load_mission_config(args.config) if args.config else default_mission_config()
+    cfg = with_allow_other_env(cfg, args.allow_other_env)
     if args.check:
         from mission.check import run_check
         return run_check(cfg, args.config)

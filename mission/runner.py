@@ -59,9 +59,13 @@ def make_mission_policy(cfg: MissionConfig, env: EnvConfig) -> Tuple[Policy, Dic
     pc = cfg.policy
     if pc.name == "onnx":
         from fieldste.onnx_policy import OnnxPolicy
-        pol = OnnxPolicy(pc.model_path, env, rng=np.random.default_rng([cfg.seed, 5]))  # type: ignore[arg-type]
-        return pol, {"name": "onnx", "model_path": str(pc.model_path), "model_sha256": file_sha256(pc.model_path),
-                     "output": pol.output_kind}
+        pol = OnnxPolicy(pc.model_path, env, rng=np.random.default_rng([cfg.seed, 5]),  # type: ignore[arg-type]
+                         allow_other_env=pc.allow_other_env)
+        info = {"name": "onnx", "model_path": str(pc.model_path), "model_sha256": file_sha256(pc.model_path),
+                "output": pol.output_kind, "model_env": pol.model_env}
+        if pc.allow_other_env:        # a deliberate transfer test: the header says so, with the reason
+            info.update(allow_other_env=True, other_env=pol.other_env)
+        return pol, info
     pol = make_policy(pc.name, env, n_headings=pc.n_headings)
     return pol, {"name": pc.name, "n_headings": pc.n_headings, "model_path": None, "model_sha256": None}
 

@@ -39,3 +39,28 @@ def test_every_shipped_model_has_a_card_and_runs_in_its_environment(model, tmp_p
     capsys.readouterr()
     (ep,) = json.loads(out.read_text())["episodes_detail"]
     assert ep["steps"] >= 1
+
+
+@pytest.mark.parametrize("model", MODELS, ids=lambda p: p.stem)
+def test_every_shipped_model_is_refused_in_every_other_env_naming_both(model):
+    from fieldste.config import ENV_NAMES
+    from fieldste.onnx_policy import ENV_KEY, OnnxPolicy, PolicyModelError
+    meta = ort.InferenceSession(str(model), providers=["CPUExecutionProvider"]).get_modelmeta().custom_metadata_map
+    own = meta[ENV_KEY]
+    assert own in ENV_NAMES
+    OnnxPolicy(model, load_env_config(own))
+    for env in ENV_NAMES:
+        if env == own:
+            continue
+        with pytest.raises(PolicyModelError, match=rf"{model.name}: trained for env {own} \(.*\), asked to run in "
+                                                   rf"env {env} \(.*--allow-other-env"):
+            OnnxPolicy(model, load_env_config(env))
+
+
+def test_the_demo_default_is_the_lab_model_on_the_lab_config():
+    from fieldste.onnx_policy import OnnxPolicy
+    from mission.config import default_mission_config
+    cfg = default_mission_config()
+    assert cfg.env == "lab" and Path(cfg.policy.model_path).name == "cig-sac-lab.onnx"
+    pol = OnnxPolicy(cfg.policy.model_path, cfg.env_config())
+    assert pol.model_env == "lab" and pol.other_env is None

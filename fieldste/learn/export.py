@@ -1,8 +1,10 @@
 """ONNX export of a trained actor: the deterministic policy scale * tanh(mean(s)) to the contract of
 ``fieldste/onnx_policy.py`` (input ``obs`` float32 [N, F]; output ``direction`` [N, 2], heading = atan2(y, x), or
-``heading`` [N, 1]), with metadata ``fieldste.feature_layout``, ``fieldste.env``, ``fieldste.variant``,
-``fieldste.action``, ``fieldste.obs_size`` and ``fieldste.actor`` (``actor``, or ``average``: the Polyak-averaged
-copy a run keeps with ``actor_average`` > 0). The written file is checked by building an :class:`OnnxPolicy`.
+``heading`` [N, 1]), with metadata ``fieldste.feature_layout``, ``fieldste.env``, ``fieldste.area_m`` (``"W,H"``),
+``fieldste.step_m``, ``fieldste.variant``, ``fieldste.action``, ``fieldste.obs_size`` and ``fieldste.actor``
+(``actor``, or ``average``: the Polyak-averaged copy a run keeps with ``actor_average`` > 0). The written file is
+checked by building an :class:`OnnxPolicy` for the env it was trained in, which reads the env keys back (a model
+then runs in that env only, unless allowed).
 """
 
 from __future__ import annotations
@@ -53,7 +55,7 @@ def export_onnx(checkpoint_path: str | Path, out: str | Path, which: str = "acto
     The file appears atomically, after it passed OnnxPolicy."""
     import onnx
 
-    from fieldste.onnx_policy import LAYOUT_KEY, OnnxPolicy
+    from fieldste.onnx_policy import AREA_KEY, ENV_KEY, LAYOUT_KEY, STEP_KEY, OnnxPolicy
 
     actor, st = actor_from_checkpoint(checkpoint_path, which)
     env_cfg = from_dict(EnvConfig, st["env_config"])
@@ -71,7 +73,8 @@ def export_onnx(checkpoint_path: str | Path, out: str | Path, which: str = "acto
                           dynamic_axes={"obs": {0: "N"}, OUTPUT_NAMES[n_out]: {0: "N"}}, dynamo=False,
                           opset_version=17)
     model = onnx.load_from_string(buf.getvalue())
-    meta = {LAYOUT_KEY: str(layout_now), "fieldste.env": str(st["env"]),
+    meta = {LAYOUT_KEY: str(layout_now), ENV_KEY: str(st["env"]),
+            AREA_KEY: ",".join(repr(float(v)) for v in env_cfg.area_m), STEP_KEY: repr(float(env_cfg.step_m)),
             "fieldste.variant": str(st["variant"]), "fieldste.action": OUTPUT_NAMES[n_out],
             "fieldste.obs_size": str(actor.obs_size), "fieldste.seed": str(st.get("seed", "")),
             "fieldste.episodes": str(st["counters"].get("episodes", "")) if "counters" in st else "",

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import warnings
 import subprocess
 import sys
 from pathlib import Path
@@ -239,3 +240,158 @@ def test_the_batched_guard_is_the_same_rule_row_by_row():
         keep_inside_batch([0.3], [3.0], 1.0, (8.0, 8.0))
     with pytest.raises(ValueError, match=r"heading_rad must be a scalar or shaped \(B,\), got shape \(2, 1\)"):
         keep_inside_batch([[0.3], [0.4]], [(1.0, 1.0), (2.0, 2.0)], 1.0, (8.0, 8.0))
+
+
+# ------------------------------------------------------------------------------------------------ the model's env
+
+
+def env_model(path: Path, meta: dict, layout=FEATURE_LAYOUT) -> Path:
+    """A constant-direction model of ``layout`` whose ONNX metadata also holds ``meta`` (the env keys)."""
+    from fieldste.features import LOOKAHEAD_LAYOUT
+    n = feature_size(ENV.features.n_components, layout == LOOKAHEAD_LAYOUT)
+    p = linear_model(path, n, 2, np.zeros((n, 2)), np.array([1.0, 0.0]), layout=layout)
+    model = onnx.load(str(p))
+    helper.set_model_props(model, {LAYOUT_KEY: str(layout), **meta})
+    onnx.save(model, str(p))
+    return p
+
+
+def test_a_model_for_another_env_is_refused_naming_both_and_the_input_size_that_env_needs(tmp_path):
+    p = env_model(tmp_path / "env2.onnx", {"fieldste.env": "env2"}, layout=3)
+    with pytest.raises(PolicyModelError) as err:
+        OnnxPolicy(p, ENV)
+    text = str(err.value)
+    assert "env2.onnx: trained for env env2 (60 m x 60 m, 2 m steps), asked to run in env lab (8 m x 8 m, " \
+           "0.5 m steps): the env name, area and step length differ" in text
+    assert "env lab gives a layout-3 model 'obs' float32 [N, 53] (K = 3)" in text and "--allow-other-env" in text
+    pol = OnnxPolicy(p, ENV, allow_other_env=True)            # on purpose: it runs, and says why
+    assert pol.model_env == "env2" and pol.other_env.startswith("trained for env env2")
+    assert pol.act(a_filter(), (4.0, 4.0)) == pytest.approx(0.0)
+
+
+def test_only_the_env_name_may_differ_or_only_the_geometry(tmp_path):
+    env1 = load_env_config("env1")
+    p = env_model(tmp_path / "e2.onnx", {"fieldste.env": "env2"})
+    with pytest.raises(PolicyModelError, match=r"asked to run in env env1 \(60 m x 60 m, 2 m steps\): the env name "
+                                               r"differs;"):
+        OnnxPolicy(p, env1)
+    import dataclasses
+    for change, what in (({"area_m": (10.0, 8.0)}, "area differs"), ({"step_m": 0.25}, "step length differs"),
+                         ({"area_m": (8.0, 10.0)}, "area differs")):
+        other = dataclasses.replace(ENV, **change)                # the same name, another geometry
+        with pytest.raises(PolicyModelError, match=f"the {what};"):
+            OnnxPolicy(env_model(tmp_path / "lab.onnx", {"fieldste.env": "lab"}), other)
+    OnnxPolicy(env_model(tmp_path / "lab.onnx", {"fieldste.env": "lab"}), ENV)       # the lab model in the lab
+
+
+def test_a_recorded_area_and_step_are_what_the_env_must_fit(tmp_path):
+    import dataclasses
+    big = dataclasses.replace(ENV, name="hall", area_m=(20.0, 12.0), step_m=1.0)
+    meta = {"fieldste.env": "hall", "fieldste.area_m": "20.0,12.0", "fieldste.step_m": "1.0"}
+    OnnxPolicy(env_model(tmp_path / "hall.onnx", meta), big)      # not an embedded env: the metadata decides
+    with pytest.raises(PolicyModelError, match=r"trained for env hall \(20 m x 12 m, 1 m steps\), asked to run in "
+                                               r"env hall \(20 m x 12 m, 0.5 m steps\): the step length differs"):
+        OnnxPolicy(env_model(tmp_path / "hall.onnx", meta), dataclasses.replace(big, step_m=0.5))
+    with pytest.raises(PolicyModelError, match="the area differs"):
+        OnnxPolicy(env_model(tmp_path / "hall.onnx", meta), dataclasses.replace(big, area_m=(20.0, 12.5)))
+    # a recorded geometry overrides the embedded env's of the same name
+    lab10 = dataclasses.replace(ENV, area_m=(10.0, 10.0))
+    OnnxPolicy(env_model(tmp_path / "lab10.onnx", {"fieldste.env": "lab", "fieldste.area_m": "10,10",
+                                                   "fieldste.step_m": "0.5"}), lab10)
+    with pytest.raises(PolicyModelError, match="unreadable env geometry"):
+        OnnxPolicy(env_model(tmp_path / "bad.onnx", {"fieldste.env": "lab", "fieldste.area_m": "8"}), ENV)
+
+
+def test_a_model_that_does_not_say_its_env_loads_with_a_warning(tmp_path):
+    from fieldste.onnx_policy import ModelEnvWarning
+    p = linear_model(tmp_path / "old.onnx", F, 2, np.zeros((F, 2)), np.array([1.0, 0.0]))
+    with pytest.warns(ModelEnvWarning, match=r"old.onnx: the model does not say which env .*running it in env lab "
+                                             r"unchecked") as rec:
+        pol = OnnxPolicy(p, ENV)
+    assert len(rec) == 1 and pol.model_env is None and pol.other_env is None
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        OnnxPolicy(env_model(tmp_path / "lab.onnx", {"fieldste.env": "lab"}), ENV)   # a fitting model: no word
+
+
+def test_the_not_found_message_quotes_the_input_sizes_the_env_reads(tmp_path):
+    with pytest.raises(PolicyModelError, match=r"not found: .*none.onnx \(expected a .onnx file for env lab taking "
+                                               r"'obs' float32 \[N, 53\] \(feature layout 3, with look-ahead, the "
+                                               r"shipped models'\) or \[N, 37\] \(layout 2\), for K = 3\)"):
+        OnnxPolicy(tmp_path / "none.onnx", ENV)
+
+
+def test_evaluate_refuses_a_model_of_another_env_and_records_an_allowed_one(tmp_path, capsys):
+    from mission.cli import main
+    p = env_model(tmp_path / "e1.onnx", {"fieldste.env": "env1"})
+    args = ["evaluate", "--env", "lab", "--policy", f"onnx:{p}", "--episodes", "1", "--no-progress"]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert "fieldste evaluate: error:" in err and "trained for env env1" in err and "env lab" in err
+    out = tmp_path / "e.json"
+    assert main(args + ["--allow-other-env", "--json", str(out)]) == 0
+    err = capsys.readouterr().err
+    (line,) = [ln for ln in err.splitlines() if "warning" in ln]        # one line, not Python's two
+    assert line.startswith("fieldste evaluate: warning: ") and "run anyway (allow_other_env)" in line
+    d = __import__("json").loads(out.read_text())
+    assert d["allow_other_env"] is True and d["model_env"] == "env1" and "asked to run in env lab" in d["other_env"]
+    assert main(["evaluate", "--env", "env1", "--policy", f"onnx:{p}", "--episodes", "1", "--no-progress",
+                 "--json", str(out)]) == 0
+    capsys.readouterr()
+    assert "allow_other_env" not in __import__("json").loads(out.read_text())   # its own env: nothing to record
+
+
+def test_evaluate_of_an_old_model_warns_once_in_one_line_whatever_the_workers(tmp_path, capsys):
+    from mission.cli import main
+    p = linear_model(tmp_path / "old.onnx", F, 2, np.zeros((F, 2)), np.array([1.0, 0.0]))
+    assert main(["evaluate", "--env", "lab", "--policy", f"onnx:{p}", "--episodes", "6", "--workers", "2",
+                 "--no-progress"]) == 0
+    err = capsys.readouterr().err
+    assert [ln for ln in err.splitlines() if ln.strip()] == [
+        f"fieldste evaluate: warning: {p}: the model does not say which env it was trained for (no 'fieldste.env' "
+        f"metadata, an older export); running it in env lab unchecked"]
+
+
+def test_demo_refuses_a_model_of_another_env_and_logs_an_allowed_one(tmp_path, capsys):
+    from mission.cli import main
+    from mission.log import read_log
+    p = env_model(tmp_path / "e2.onnx", {"fieldste.env": "env2"}, layout=3)
+    assert main(["demo", "--policy", f"onnx:{p}", "--max-steps", "2", "--out", str(tmp_path / "a")]) == 2
+    assert "trained for env env2" in capsys.readouterr().err and not (tmp_path / "a" / "mission.jsonl").exists()
+    main(["demo", "--policy", f"onnx:{p}", "--max-steps", "2", "--out", str(tmp_path / "b"), "--allow-other-env"])
+    assert "fieldste demo: warning: " in capsys.readouterr().err
+    h = read_log(tmp_path / "b" / "mission.jsonl").header
+    assert h["config"]["policy"]["allow_other_env"] is True
+    assert h["policy"]["allow_other_env"] is True and h["policy"]["model_env"] == "env2"
+    assert "asked to run in env lab" in h["policy"]["other_env"]
+
+
+def test_mission_and_its_check_refuse_a_model_of_another_env_unless_allowed(tmp_path, capsys):
+    from mission.cli import main
+    p = env_model(tmp_path / "e1.onnx", {"fieldste.env": "env1"}, layout=3)
+    cfg = tmp_path / "m.yaml"
+    cfg.write_text(f"env: lab\nmax_steps: 2\npolicy:\n  onnx: {p}\n")
+    assert main(["mission", "--check", "--config", str(cfg)]) == 1
+    out = capsys.readouterr().out
+    assert "FAIL policy" in out and "trained for env env1" in out
+    assert main(["mission", "--check", "--config", str(cfg), "--allow-other-env"]) == 0
+    assert "a model of env env1 run in env lab on purpose" in capsys.readouterr().out
+    assert main(["mission", "--config", str(cfg), "--out", str(tmp_path / "r")]) == 2
+    assert "trained for env env1" in capsys.readouterr().err
+    from mission.log import read_log
+    main(["mission", "--config", str(cfg), "--out", str(tmp_path / "s"), "--allow-other-env"])
+    capsys.readouterr()
+    assert read_log(tmp_path / "s" / "mission.jsonl").header["policy"]["allow_other_env"] is True
+
+
+def test_a_mission_config_may_allow_another_env(tmp_path):
+    from mission.config import default_mission_config
+    from mission.demo import override
+    from mission.runner import make_mission_policy
+    p = env_model(tmp_path / "e1.onnx", {"fieldste.env": "env1"})
+    cfg = override(default_mission_config(), {"policy": {"onnx": str(p)}})
+    with pytest.raises(PolicyModelError, match="trained for env env1"):
+        make_mission_policy(cfg, cfg.env_config())
+    cfg = override(default_mission_config(), {"policy": {"onnx": str(p), "allow_other_env": True}})
+    pol, info = make_mission_policy(cfg, cfg.env_config())
+    assert info["allow_other_env"] is True and info["other_env"] == pol.other_env
