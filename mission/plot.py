@@ -6,7 +6,7 @@
   legend; a second panel zooms on the final belief so the particles are not hidden under the estimate's marker.
   ``fieldste demo`` and ``fieldste replay LOG --png FILE`` build it from a mission log (mission/replay.py).
 - :func:`save_evaluation_png` draws ``fieldste evaluate`` summaries: success rate with its 95 % Wilson interval
-  and mean travel distance with its 95 % normal interval per policy, the histogram of steps and of final error.
+  and mean travel distance with its 95 % normal-approximation interval per policy, the histogram of steps and of final error.
 - :func:`new_figure` / :func:`save_png` are the two primitives the monitor's map uses too.
 
 Every figure is a ``matplotlib.figure.Figure`` with its own Agg canvas (no pyplot, no global state), so drawing
@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Dict, Optional, Sequence, Tuple
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -27,6 +27,8 @@ MAX_PARTICLE_DOTS = 1000        # the final belief is drawn as this many systema
 MAX_STEP_LABELS = 12            # step numbers written along the trajectory
 PLUME_GRID = 200                # the plume is evaluated on PLUME_GRID x PLUME_GRID cell centres
 PLUME_DECADES = 4               # the colour scale spans this many decades below its top
+POINT_MS = 7                    # an evaluation point's marker size (points)
+DIAMOND_MS = 8                  # the paper's value, an open diamond (points)
 
 
 class PlotUnavailable(RuntimeError):
@@ -116,6 +118,17 @@ def plume_scale(top_mg_m3: float) -> Tuple[float, float]:
 
 # ---------------------------------------------------------------------------------------------------------------
 # The mission figure
+
+
+def zoom_window(centre: Sequence[float], half: float, area_m: Sequence[float]) -> Tuple[float, float, float, float]:
+    """(x0, x1, y0, y1) of the square zoom of half-width ``half`` m around ``centre``: never larger than the area
+    (the side at most its shorter side) and shifted to lie inside it, so an unconverged belief's zoom is at most the
+    area, not a frame around it."""
+    w, h = float(area_m[0]), float(area_m[1])
+    half = min(float(half), 0.5 * min(w, h))
+    cx = min(max(float(centre[0]), half), w - half)
+    cy = min(max(float(centre[1]), half), h - half)
+    return cx - half, cx + half, cy - half, cy + half
 
 
 @dataclass(frozen=True)
@@ -252,9 +265,10 @@ def mission_plot(fig: MissionFigure):
         zx.plot(centre[0] + fig.success_radius_m * np.cos(ring), centre[1] + fig.success_radius_m * np.sin(ring),
                 ":", color="0.2", lw=1.2, label=f"success radius {fig.success_radius_m:g} m around the estimate")
     _draw_belief(zx, fig, pts, cov, 7.0, legend=False)
-    half = min(half, 0.55 * max(w, h))      # an unconverged belief: the zoom shows about the whole area
-    zx.set_xlim(centre[0] - half, centre[0] + half)
-    zx.set_ylim(centre[1] - half, centre[1] + half)
+    x0, x1, y0, y1 = zoom_window(centre, half, (w, h))   # an unconverged belief: at most the whole area
+    half = (x1 - x0) / 2.0
+    zx.set_xlim(x0, x1)
+    zx.set_ylim(y0, y1)
     zx.set_aspect("equal")
     zx.set_facecolor("#dde3ea")
     zx.grid(True, color="white", lw=0.8)
@@ -311,6 +325,8 @@ def evaluation_plot(summaries: Sequence[Dict], paper: Optional[Dict[str, Tuple[f
     drawn as open diamonds."""
     if not summaries:
         raise ValueError("no evaluation summary to draw")
+    _mpl()
+    from matplotlib.ticker import MaxNLocator
     figure = new_figure(12.0, 8.0)
     figure.set_layout_engine("constrained")
     (ax_sr, ax_mtd), (ax_steps, ax_err) = figure.subplots(2, 2)
@@ -320,6 +336,8 @@ def evaluation_plot(summaries: Sequence[Dict], paper: Optional[Dict[str, Tuple[f
                     + (f"; scenarios {summaries[0]['scenarios_file']}" if summaries[0].get("scenarios_file")
                        else ""), fontsize=12)
     labels = [_label(s) for s in summaries]
+    notes: List[Tuple[Any, float, float, str]] = []         # (axes, x, y, text): placed once the limits are known
+    spans: Dict[Any, List[float]] = {ax_sr: [], ax_mtd: []}
     ypos = np.arange(len(summaries))[::-1]
     colours = [f"C{i}" for i in range(len(summaries))]
     for y, s, col in zip(ypos, summaries, colours):
@@ -328,22 +346,25 @@ def evaluation_plot(summaries: Sequence[Dict], paper: Optional[Dict[str, Tuple[f
         k = sum(bool(d["success"]) for d in det)
         lo, hi = wilson_interval(k, n)
         sr = 100.0 * k / n if n else math.nan
-        ax_sr.errorbar([sr], [y], xerr=[[sr - 100 * lo], [100 * hi - sr]], fmt="o", color=col, capsize=5, ms=7)
-        ax_sr.annotate(f"{sr:.1f} % [{100 * lo:.1f}, {100 * hi:.1f}]  ({k}/{n})", (sr, y), xytext=(0, 9),
-                       textcoords="offset points", ha="center", fontsize=9)
+        ax_sr.errorbar([sr], [y], xerr=[[sr - 100 * lo], [100 * hi - sr]], fmt="o", color=col, capsize=5,
+                       ms=POINT_MS)
+        notes.append((ax_sr, sr, y, f"{sr:.1f} % [{100 * lo:.1f}, {100 * hi:.1f}]  ({k}/{n})"))
+        spans[ax_sr] += [sr, 100 * lo, 100 * hi]
         m, mlo, mhi = mean_interval([d["travel_m"] for d in det if d["success"]])
         if math.isfinite(m):
-            ax_mtd.errorbar([m], [y], xerr=[[m - mlo], [mhi - m]], fmt="o", color=col, capsize=5, ms=7)
-            ax_mtd.annotate(f"{m:.1f} m [{mlo:.1f}, {mhi:.1f}]", (m, y), xytext=(0, 9), textcoords="offset points",
-                            ha="center", fontsize=9)
+            ax_mtd.errorbar([m], [y], xerr=[[m - mlo], [mhi - m]], fmt="o", color=col, capsize=5, ms=POINT_MS)
+            notes.append((ax_mtd, m, y, f"{m:.1f} m [{mlo:.1f}, {mhi:.1f}]"))
+            spans[ax_mtd] += [m, mlo, mhi]
         ref = (paper or {}).get(_label(s))
         if ref is not None:
             own = " (on its own scenarios)" if s.get("scenarios_file") else ""
             for ax, v in ((ax_sr, ref[0]), (ax_mtd, ref[1])):
-                ax.plot([v], [y], "D", mfc="none", mec="black", ms=8,
+                ax.plot([v], [y], "D", mfc="none", mec="black", ms=DIAMOND_MS,
                         label=f"paper, Table IV{own}" if y == ypos[0] else None)
+                spans[ax].append(float(v))
     for ax, what in ((ax_sr, "success rate (%), 95 % Wilson interval"),
-                     (ax_mtd, "mean travel distance of successes (m), 95 % interval")):
+                     (ax_mtd, "mean travel distance of successes (m), 95 % normal-approximation interval of the "
+                              "mean")):
         ax.set_yticks(ypos)
         ax.set_yticklabels(labels)
         ax.set_ylim(-0.8, len(summaries) - 0.2)
@@ -351,10 +372,16 @@ def evaluation_plot(summaries: Sequence[Dict], paper: Optional[Dict[str, Tuple[f
         ax.grid(True, axis="x", alpha=0.4)
         if paper and any(_label(s) in paper for s in summaries):
             ax.legend(loc="lower left", fontsize=8)
-    lo_sr = min([100 * wilson_interval(sum(bool(d["success"]) for d in s["episodes_detail"]),
-                                       len(s["episodes_detail"]))[0] for s in summaries]
-                + [v[0] for v in (paper or {}).values()])
-    ax_sr.set_xlim(max(0.0, min(lo_sr, 100.0) - 5.0), 100.5)
+    sr_vals = [v for v in spans[ax_sr] if math.isfinite(v)] or [0.0, 100.0]
+    lo_sr = max(0.0, min(min(sr_vals), 100.0) - 5.0)
+    ax_sr.set_xlim(lo_sr, 100.0 + 0.04 * (100.0 - lo_sr))   # a point at 100 % and its marker stay inside
+    mtd_vals = [v for v in spans[ax_mtd] if math.isfinite(v)]
+    if mtd_vals:
+        a, b = min(mtd_vals), max(mtd_vals)
+        pad = 0.06 * (b - a) if b > a else max(1.0, 0.05 * abs(a))
+        ax_mtd.set_xlim(a - pad, b + pad)            # the paper's diamond too, whole
+    for ax, x, y, text in notes:
+        _note(ax, x, y, text)
     steps_max = max(max((d["steps"] for d in s["episodes_detail"]), default=1) for s in summaries)
     bins = np.linspace(0, max(steps_max, 1), min(40, max(steps_max, 1)) + 1)
     err_all = np.array([d["error_m"] for s in summaries for d in s["episodes_detail"]], float)
@@ -380,6 +407,7 @@ def evaluation_plot(summaries: Sequence[Dict], paper: Optional[Dict[str, Tuple[f
         ax_err.axvline(success_radius_m, color="black", ls="--", lw=1.0, label=f"success radius {success_radius_m:g} m")
     ax_steps.set_xlabel("steps per episode")
     ax_steps.set_ylabel("episodes")
+    ax_steps.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax_steps.set_title("steps per episode (all episodes; a failure ends early or at the step limit)", fontsize=10)
     ax_err.set_xscale("log")
     ax_err.set_xlabel("final error |estimate - source| (m, log scale)")
@@ -387,8 +415,19 @@ def evaluation_plot(summaries: Sequence[Dict], paper: Optional[Dict[str, Tuple[f
     ax_err.set_title("final error of the estimate (all episodes; clipped to the axis)", fontsize=10)
     for ax in (ax_steps, ax_err):
         ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=8)
+        ax.yaxis.set_major_locator(MaxNLocator(integer=True))   # counts of episodes: whole numbers
+        # beside the panel, not over it: a failure bar at the step limit sits where "best" would put it
+        ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
     return figure
+
+
+def _note(ax, x: float, y: float, text: str) -> None:
+    """The label of a point, above it, aligned so that it stays inside the panel: left-aligned near the left
+    edge, right-aligned near the right one."""
+    x0, x1 = ax.get_xlim()
+    f = (x - x0) / (x1 - x0) if x1 > x0 else 0.5
+    ha, dx = ("left", -4) if f < 0.3 else ("right", 4) if f > 0.7 else ("center", 0)
+    ax.annotate(text, (x, y), xytext=(dx, 9), textcoords="offset points", ha=ha, fontsize=9)
 
 
 def read_png_size(data: bytes) -> Tuple[int, int]:

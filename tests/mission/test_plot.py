@@ -80,7 +80,9 @@ def test_the_mission_figure_has_axes_in_metres_a_colour_bar_a_legend_and_a_title
     assert [t.get_text() for t in main_ax.texts][:3] == ["1", "2", "3"]
     x0, x1 = zoom.get_xlim()
     ex = mf.estimate_xy_m[0]
-    assert x0 < ex < x1 and x1 - x0 <= 1.1 * 8.0                # unconverged after 12 steps: about the area
+    y0, y1 = zoom.get_ylim()
+    assert x0 < ex < x1 and x1 - x0 <= 8.0 and y1 - y0 <= 8.0   # unconverged after 12 steps: at most the area
+    assert 0.0 <= x0 and x1 <= 8.0 and 0.0 <= y0 and y1 <= 8.0
     assert read_png_size((tmp_path / "m.png").read_bytes()) == (1300, 650)
 
 
@@ -115,3 +117,93 @@ def test_the_evaluation_figure_shows_wilson_intervals_mtd_and_both_histograms(tm
     assert [ln.get_xdata()[0] for ln in sr.lines if ln.get_marker() == "D"] == [87.6]
     save_evaluation_png(args[0], tmp_path / "e.png", *args[1:])
     assert read_png_size((tmp_path / "e.png").read_bytes()) == (1200, 800)
+
+
+# ------------------------------------------------------------------------------------------------ figure flaws (#39)
+
+
+def _drawn(fig):
+    fig.canvas.draw()
+    return fig.canvas.get_renderer()
+
+
+def _inside(inner, outer, tol=0.5) -> bool:
+    return (inner.x0 >= outer.x0 - tol and inner.x1 <= outer.x1 + tol and inner.y0 >= outer.y0 - tol
+            and inner.y1 <= outer.y1 + tol)
+
+
+def _marker_box(ax, line, x, y):
+    """The display-space box of the marker of ``line`` at data (x, y)."""
+    from matplotlib.transforms import Bbox
+    px, py = ax.transData.transform((x, y))
+    r = line.get_markersize() * ax.figure.dpi / 72.0 / 2.0 + line.get_markeredgewidth() * ax.figure.dpi / 72.0
+    return Bbox.from_extents(px - r, py - r, px + r, py + r)
+
+
+def test_a_point_at_100_percent_its_label_and_the_papers_diamond_stay_inside_their_panels():
+    """Every point marker (the SR at 100 %, the MTD, the paper's diamonds at the edge of the data) and every point
+    label lies whole inside its axes."""
+    summary = _summary(8, 0)                           # 100 % success; the paper's MTD far right of ours
+    fig = evaluation_plot([summary], {"infotaxis (env1)": (87.6, 155.6)}, 1.0)
+    _drawn(fig)
+    sr, mtd = fig.axes[:2]
+    for ax in (sr, mtd):
+        box = ax.get_window_extent()
+        for ln in ax.lines:
+            if ln.get_marker() in ("o", "D"):
+                for x, y in zip(ln.get_xdata(), ln.get_ydata()):
+                    assert _inside(_marker_box(ax, ln, x, y), box), (ax.get_xlabel(), ln.get_marker(), x)
+        assert ax.texts
+        for t in ax.texts:
+            assert _inside(t.get_window_extent(), box), t.get_text()
+    assert sr.texts[0].get_text().startswith("100.0 % [")
+    assert sr.get_xlim()[1] > 100.0
+
+
+def test_the_mtd_interval_says_what_kind_it_is():
+    _, mtd, _, _ = evaluation_plot([_summary(9, 1)]).axes
+    assert "95 % normal-approximation interval of the mean" in mtd.get_xlabel()
+
+
+def test_count_axes_have_whole_number_ticks():
+    """Few episodes (counts of 0-2) must not give ticks at 0.25, 0.5, ...: the episode counts and the steps are
+    whole numbers."""
+    fig = evaluation_plot([_summary(3, 1)], success_radius_m=1.0)
+    _drawn(fig)
+    _, _, steps, err = fig.axes[:4]
+    for ticks in (steps.get_yticks(), err.get_yticks(), steps.get_xticks()):
+        assert len(ticks) >= 2 and all(float(v).is_integer() for v in ticks), ticks
+
+
+def test_the_histogram_legend_does_not_cover_the_failure_bar_at_the_step_limit():
+    """Bars across the whole step range, the failures' at the 150-step limit: a legend placed 'best' inside the
+    panel has no free corner and lands on bars."""
+    steps = np.repeat(np.linspace(5, 145, 30), 3).astype(int)
+    det = [{"success": True, "steps": int(s), "travel_m": 10.0 + s, "error_m": 0.05} for s in steps]
+    det += [{"success": False, "steps": 150, "travel_m": 75.0, "error_m": 3.0} for _ in range(3)]
+    summary = {"env": "lab", "policy": "infotaxis", "episodes": len(det), "seed": 0, "episodes_detail": det}
+    fig = evaluation_plot([summary], success_radius_m=0.5)
+    renderer = _drawn(fig)
+    for ax in fig.axes[2:4]:
+        legend = ax.get_legend().get_window_extent(renderer)
+        bars = [p for p in ax.patches if p.get_height() > 0]
+        assert bars
+        for bar in bars:
+            assert not legend.overlaps(bar.get_window_extent(renderer)), ax.get_title()
+
+
+def test_the_zoom_of_an_unconverged_belief_is_at_most_the_area_and_inside_it():
+    from mission.plot import zoom_window
+    assert zoom_window((4.0, 4.0), 10.0, (8.0, 8.0)) == (0.0, 8.0, 0.0, 8.0)
+    assert zoom_window((7.9, 0.2), 0.5, (8.0, 8.0)) == pytest.approx((7.0, 8.0, 0.0, 1.0))   # shifted inside
+    assert zoom_window((3.0, 3.0), 0.5, (8.0, 8.0)) == pytest.approx((2.5, 3.5, 2.5, 3.5))   # untouched
+    assert zoom_window((10.0, 2.0), 9.0, (20.0, 4.0)) == pytest.approx((8.0, 12.0, 0.0, 4.0))  # the shorter side
+    rng = np.random.default_rng(0)
+    mf = MissionFigure(area_m=(8.0, 8.0), trajectory_xy_m=((1.0, 1.0), (1.5, 1.0)), title="wide",
+                       particles_xyq=np.column_stack([rng.uniform(0, 8, 500), rng.uniform(0, 8, 500),
+                                                      np.ones(500)]),
+                       estimate_xy_m=(4.2, 3.9), source_xy_m=(7.5, 0.5), success_radius_m=0.5)
+    zoom = mission_plot(mf).axes[1]
+    (x0, x1), (y0, y1) = zoom.get_xlim(), zoom.get_ylim()
+    assert (x0, x1, y0, y1) == pytest.approx((0.0, 8.0, 0.0, 8.0))
+    assert "(8 m x 8 m)" in zoom.get_title()
