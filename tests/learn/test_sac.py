@@ -357,3 +357,37 @@ def test_adam_step_is_the_optimisers_own_step_bit_for_bit():
     before = b.bias.detach().clone()
     adam_step(ob)
     assert torch.equal(b.bias, before) and int(ob.state[b.weight]["step"]) == 5
+
+
+def test_symmetry_augment_maps_each_row_by_one_symmetry_drawn_from_the_agents_stream():
+    """With ``symmetry_augment`` every prepared row is the original row under one of the env's symmetries (state and
+    next state by the same one, the heading rotated with them, reward and termination kept), not all of them the
+    identity; the draws come from the agent's augmentation stream, so the same stream state gives the same rows."""
+    from fieldste.config import load_env_config
+    from fieldste.features import symmetries
+    from fieldste.learn.sac import prepare
+    syms = symmetries(load_env_config("lab"))
+    cfg = TrainConfig(action="wrapped", symmetry_augment=True, hidden1=16, hidden2=8, batch_size=64)
+    agent = Agent(37, cfg, curiosity=False, seed=0, symmetries=syms)
+    rng = np.random.default_rng(3)
+    h = rng.uniform(-np.pi, np.pi, 64)
+    raw = Batch(rng.uniform(0, 1, (64, 37)).astype(np.float32), np.stack([np.cos(h), np.sin(h)], 1).astype(np.float32),
+                rng.normal(size=64).astype(np.float32), rng.uniform(0, 1, (64, 37)).astype(np.float32),
+                (rng.uniform(size=64) < 0.3).astype(np.float32))
+    state = agent.augment_rng.get_state()
+    b, _ = prepare(agent, raw)
+    moved = 0
+    for i in range(64):
+        images = [(raw.obs[i][g.perm] * g.sign + g.offset, raw.next_obs[i][g.perm] * g.sign + g.offset,
+                   g.R @ raw.action[i]) for g in syms]
+        hit = [j for j, (o, n, a) in enumerate(images)
+               if np.allclose(b.obs[i].numpy(), o, atol=1e-5) and np.allclose(b.next_obs[i].numpy(), n, atol=1e-5)
+               and np.allclose(b.action[i].numpy(), a, atol=1e-5)]
+        assert hit, i
+        moved += hit[0] != 0
+    assert moved > 32          # 7 of the 8 maps of the square move a row
+    np.testing.assert_array_equal(b.reward.numpy(), raw.reward)
+    np.testing.assert_array_equal(b.terminated.numpy(), raw.terminated)
+    agent.augment_rng.set_state(state)
+    again, _ = prepare(agent, raw)
+    assert torch.equal(again.obs, b.obs)
