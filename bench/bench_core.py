@@ -1,6 +1,6 @@
 """Speed of the science core, single-threaded, Np = 2000 (run on demand, not part of the tests).
 
-    python bench/bench_core.py [--env env1] [--seed 0] [--repeats 30] [--json bench/results/core.json]
+    python bench/bench_core.py [--env env1] [--seed 0] [--repeats 30] [--json bench/results/core.json] [--quick]
 
 Reports medians (ms) of: the likelihood update, resample + MCMC move with 50 / 150 / 300 stored measurements,
 the belief features, the mutual information of one candidate, one infotaxis decision (8 headings), and the
@@ -27,6 +27,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from bench.quick import parse_args  # noqa: E402
 from fieldste.config import load_env_config  # noqa: E402
 from fieldste.env import BatchSTEEnv  # noqa: E402
 from fieldste.features import BeliefFeatures  # noqa: E402
@@ -118,7 +119,7 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=30)
     ap.add_argument("--env-steps", type=int, default=640, help="env-steps per batch-size measurement")
     ap.add_argument("--json", default=None, metavar="FILE", help="also write the raw figures, targets and verdicts")
-    args = ap.parse_args(argv)
+    args = parse_args(ap, argv, repeats=2, env_steps=8)
     try:
         from threadpoolctl import threadpool_limits
         threadpool_limits(1)
@@ -155,8 +156,9 @@ def main(argv=None) -> int:
 
     pf50 = filter_after(cfg, sc, 50, args.seed)
     feats = BeliefFeatures(cfg, 1, np.random.default_rng(0))
-    feats(pf50.state.theta, pf50.state.logw, xy)
-    res["belief_features_warm"] = median_ms(lambda: feats(pf50.state.theta, pf50.state.logw, xy), args.repeats)
+    feats(pf50.state.theta, pf50.state.logw, xy, pf50.plume)
+    res["belief_features_warm"] = median_ms(lambda: feats(pf50.state.theta, pf50.state.logw, xy, pf50.plume),
+                                            args.repeats)
 
     def mi_one():
         th, lw = subsample(pf50.state.theta, pf50.state.logw, cfg.info.n_particles)

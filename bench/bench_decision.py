@@ -1,7 +1,7 @@
 """Decision time of a learned policy against infotaxis on the same beliefs, one core (run on demand).
 
     python bench/bench_decision.py --model models/cig-sac-lab.onnx [--env lab] [--seed 0] [--beliefs 30]
-        [--repeats 20] [--json bench/results/decision_lab_seed0.json]
+        [--repeats 20] [--json bench/results/decision_lab_seed0.json] [--quick]
 
 A decision is what the robot computes between a reading and the next heading. Two figures per policy, medians in
 ms over ``--beliefs`` filters (each after 1-60 readings of a random scenario of the seed) x ``--repeats``:
@@ -29,6 +29,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from bench.quick import parse_args  # noqa: E402
 from fieldste import kernels  # noqa: E402
 from fieldste.config import load_env_config  # noqa: E402
 from fieldste.filter import ParticleFilter  # noqa: E402
@@ -80,7 +81,7 @@ def main() -> int:
     ap.add_argument("--beliefs", type=int, default=30)
     ap.add_argument("--repeats", type=int, default=20)
     ap.add_argument("--json", default=None)
-    a = ap.parse_args()
+    a = parse_args(ap, None, beliefs=2, repeats=1)
     from threadpoolctl import threadpool_limits
     threadpool_limits(1)
     cfg = load_env_config(a.env)

@@ -25,6 +25,7 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from bench.quick import parse_args  # noqa: E402
 from fieldste import kernels  # noqa: E402
 from fieldste.config import load_env_config  # noqa: E402
 from fieldste.env import BatchSTEEnv  # noqa: E402
@@ -64,7 +65,7 @@ def main(argv=None) -> int:
     ap.add_argument("--kernels", nargs="+", default=[kernels.backend()], choices=["numpy", "numba"],
                     help="paths to time, one after the other (fieldste/kernels.py; default: the active one)")
     ap.add_argument("--json", default=None)
-    a = ap.parse_args(argv)
+    a = parse_args(ap, argv, batch=[2], particles=[200], steps=2, repeats=1)
     base = load_env_config(a.env)
     rows = []
     print(f"{'Np':>6} {'B':>4} {'policy':>9} {'kernels':>8} {'env-steps/s':>12}   (goal >= 2,000 random, >= 1,000 "

@@ -1,6 +1,6 @@
 """How much of infotaxis's choice the belief features carry (run on demand, not part of the tests).
 
-    python bench/bench_features_clone.py --env lab --steps 2000 --seed 0 [--json bench/results/clone_lab.json]
+    python bench/bench_features_clone.py --env lab --steps 2000 --seed 0 [--json bench/results/clone_lab.json] [--quick]
 
 Runs infotaxis (8 headings) on ``--steps`` steps of B = 16 scenarios of the batched env with the look-ahead
 features on (layout 3; its first 37 floats are layout 2), recording each decision's observation and infotaxis's
@@ -25,6 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import torch  # noqa: E402
 
+from bench.quick import parse_args  # noqa: E402
 from fieldste.config import load_env_config  # noqa: E402
 from fieldste.env import BatchSTEEnv  # noqa: E402
 from fieldste.features import LOOKAHEAD_HEADINGS, feature_size, with_lookahead  # noqa: E402
@@ -90,7 +91,7 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=2000, help="batch steps of 16 scenarios")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", default=None)
-    a = ap.parse_args(argv)
+    a = parse_args(ap, argv, steps=6)
     torch.set_num_threads(1)
     t0 = time.perf_counter()
     d, successes = collect(a.env, a.steps, a.seed)

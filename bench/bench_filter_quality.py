@@ -22,6 +22,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from bench.quick import parse_args  # noqa: E402
 from fieldste.config import load_env_config  # noqa: E402
 from fieldste.episode import next_position  # noqa: E402
 from fieldste.evaluate import filter_rng  # noqa: E402
@@ -78,7 +79,7 @@ def main(argv=None) -> int:
     ap.add_argument("--readings", type=int, default=40, help="readings per sequence (the search is cut there)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", default=None)
-    a = ap.parse_args(argv)
+    a = parse_args(ap, argv, scenarios=2, runs=3, readings=5)
     cfg = load_env_config(a.env)
     rows = []
     for i, sc in enumerate(generate_scenarios(cfg, a.scenarios, a.seed)):

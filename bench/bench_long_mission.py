@@ -1,7 +1,7 @@
 """Worst-case decision time of a long mission: the filter update grows with the number of stored readings
 (the full-posterior move re-evaluates the whole history), so the step limit bounds the worst case (run on demand).
 
-    python bench/bench_long_mission.py [--envs lab env1 env2] [--n 1000] [--seeds 0 1 2] [--json FILE]
+    python bench/bench_long_mission.py [--envs lab env1 env2] [--n 1000] [--seeds 0 1 2] [--json FILE] [--quick]
 
 For each env and seed, a stream of ``--n`` readings at random positions in the area (noisy readings of a drawn
 scenario's plume: a wide posterior, the adversarial case for the move) goes through one ParticleFilter; every
@@ -23,6 +23,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from bench.quick import parse_args  # noqa: E402
 from fieldste.config import load_env_config  # noqa: E402
 from fieldste.policies import make_policy  # noqa: E402
 from fieldste.scenarios import generate_scenarios  # noqa: E402
@@ -59,7 +60,7 @@ def main(argv=None) -> int:
     ap.add_argument("--n", type=int, default=1000)
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     ap.add_argument("--json", default=None)
-    args = ap.parse_args(argv)
+    args = parse_args(ap, argv, envs=["lab"], n=20, seeds=[0])
     a, b = DECISION_WORST_MS
     out = {"machine": platform.machine(), "python": platform.python_version(), "n": args.n, "seeds": args.seeds,
            "bound_ms": {"a": a, "b_per_reading": b}, "envs": {}}
@@ -67,6 +68,7 @@ def main(argv=None) -> int:
     print("| env | readings | worst update (ms) | worst update + decision (ms) | bound (ms) |")
     print("|---|---|---|---|---|")
     all_under = True
+    stream(args.envs[0], 2, args.seeds[0])     # untimed: the first decision loads the compiled kernels (numba's cache)
     for env_name in args.envs:
         rows = []
         upd = np.zeros((len(args.seeds), args.n))

@@ -23,6 +23,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from bench.quick import parse_args  # noqa: E402
 from fieldste.config import load_env_config  # noqa: E402
 from fieldste.episode import inside_area, next_position  # noqa: E402
 from fieldste.evaluate import filter_rng, format_table, load_scenarios_for, run_episode, summarise  # noqa: E402
@@ -73,7 +74,7 @@ def main(argv=None) -> int:
     ap.add_argument("--episodes", type=int, default=200)
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--json", default=None)
-    a = ap.parse_args(argv)
+    a = parse_args(ap, argv, episodes=2)
     cfg = load_env_config(a.env)
     results = []
     for index, sc in enumerate(load_scenarios_for(a.env, a.episodes, a.seed, None)):
@@ -84,6 +85,7 @@ def main(argv=None) -> int:
               file=sys.stderr, flush=True)
     print(file=sys.stderr)
     out = summarise(a.env, TruthVartaxis.name, a.seed, results)
+    out.update(max_steps=cfg.max_steps, step_m=cfg.step_m)     # as fieldste evaluate's JSON (travel_excess reads it)
     print(format_table(out))
     if a.json:
         Path(a.json).parent.mkdir(parents=True, exist_ok=True)

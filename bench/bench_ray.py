@@ -1,6 +1,7 @@
 """`fieldste evaluate` on Ray against local processes, on this machine (run on demand; issue 14).
 
     python bench/bench_ray.py [--env lab] [--episodes 60] [--seed 4] [--cpus 2] [--json bench/results/ray_lab.json]
+        [--quick]
 
 Runs the same evaluation three ways, each as its own `fieldste evaluate` process (so each pays its own start-up):
 ``--workers 1``, ``--workers CPUS`` and ``--ray ADDRESS`` on a local cluster of CPUS CPUs started here (loopback,
@@ -23,6 +24,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+
+from bench.quick import parse_args  # noqa: E402
 
 TIMING_KEYS = ("decision_ms", "decision_ms_median", "wall_s")
 
@@ -49,7 +52,7 @@ def main() -> int:
     ap.add_argument("--seed", type=int, default=4)
     ap.add_argument("--cpus", type=int, default=2)
     ap.add_argument("--json", default=None)
-    a = ap.parse_args()
+    a = parse_args(ap, None, episodes=5)
     from tests.test_ray import LocalCluster
     tmp = Path(tempfile.mkdtemp(prefix="bench-ray-"))
     base = ["evaluate", "--env", a.env, "--policy", "infotaxis", "--episodes", str(a.episodes), "--seed",

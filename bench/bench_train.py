@@ -1,6 +1,6 @@
 """Speed of CIG-SAC training (run on demand, not part of the tests).
 
-    python bench/bench_train.py [--env env1] [--envs 16] [--seconds 90] [--json bench/results/train.json]
+    python bench/bench_train.py [--env env1] [--envs 16] [--seconds 90] [--json bench/results/train.json] [--quick]
     python bench/bench_train.py --compare --env lab --minutes 3 --ratios 0.0625,0.125,0.25 --actions direction
 
 Part 1 (always): the median time of one full update at minibatch 256 (cig-sac: twin critics, actor, alpha,
@@ -44,6 +44,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import torch  # noqa: E402
 
+from bench.quick import parse_args  # noqa: E402
 from fieldste.learn.collector import Collector, training_env_config  # noqa: E402
 from fieldste.learn.config import TrainConfig  # noqa: E402
 from fieldste.learn.replay import ReplayBuffer  # noqa: E402
@@ -273,7 +274,9 @@ def main(argv=None) -> int:
     p.add_argument("--episodes", type=int, default=400, help="parity mode: episodes per run")
     p.add_argument("--seeds", default="0,1", help="parity mode: training seeds")
     p.add_argument("--tail", type=int, default=5, help="parity mode: metrics rows averaged at the end")
-    args = p.parse_args(argv)
+    args = parse_args(p, argv, envs=2, n_particles=200, seconds=1.0, ratios="0.25", repeats=3)
+    if args.quick and (args.recipe or args.compare):
+        p.error("--quick is for the default mode (part 1) only")
     torch.set_num_threads(1)
     if args.recipe and args.parity:
         if not args.old:

@@ -7,7 +7,8 @@
 B = 1 (a cold start, then two warm steps on the updated filter), a B = 16 batch (all rows, after a reset of two
 rows, then an explicit subset of rows), the boundary guard on 17 headings, logsumexp on a batch with a -inf row and
 the systematic subsample: the paths the robot, the evaluation and training take. The tree imported is the one the
-script lies in (its bench/bench_decision.py puts that tree first on sys.path).
+script lies in (its bench/bench_decision.py puts that tree first on sys.path). ``save --quick``: one env, three
+beliefs, for the tests.
 """
 
 from __future__ import annotations
@@ -30,6 +31,9 @@ from fieldste.filter import PlumeParams  # noqa: E402
 from fieldste.information import subsample  # noqa: E402
 from fieldste.numerics import logsumexp  # noqa: E402
 from fieldste.onnx_policy import keep_inside  # noqa: E402
+
+QUICK = {"envs": ("lab",), "n": 3}
+"""The sizes of ``save --quick``: one env, three beliefs."""
 
 
 def _rows(plume: PlumeParams, sl) -> PlumeParams:
@@ -83,13 +87,16 @@ def differing(a: dict, b: dict) -> list:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
-    sub.add_parser("save").add_argument("out")
+    save = sub.add_parser("save")
+    save.add_argument("out")
+    save.add_argument("--quick", action="store_true", help="tiny sizes for a smoke test (lab only, 3 beliefs); "
+                      "the record is comparable with another quick one only")
     cmp = sub.add_parser("compare")
     cmp.add_argument("a")
     cmp.add_argument("b")
     args = ap.parse_args(argv)
     if args.cmd == "save":
-        rec = record()
+        rec = record(**QUICK) if args.quick else record()
         np.savez(args.out, **rec)
         print(f"{args.out}: {len(rec)} arrays from {sys.modules['fieldste'].__file__}")
         return 0
