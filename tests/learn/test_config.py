@@ -15,6 +15,13 @@ from fieldste.learn.config import (
 )
 
 
+def _resume_changeable() -> tuple:
+    """The trainer's keys that may change on --resume (the trainer imports torch: without it, skip)."""
+    pytest.importorskip("torch", reason="fieldste.learn.trainer needs torch (the train extra; Python >= 3.10)")
+    from fieldste.learn.trainer import RESUME_CHANGEABLE
+    return RESUME_CHANGEABLE
+
+
 def test_defaults_are_table_ii():
     c = TrainConfig()
     assert (c.hidden1, c.hidden2, c.lr, c.curiosity_lr, c.buffer_size, c.batch_size) == (256, 64, 3e-4, 1e-4,
@@ -137,8 +144,7 @@ def test_the_low_floor_config_is_the_step_cost_config_with_a_fifth_of_the_clonin
     a key that may change on --resume, so a step-cost run can continue under it."""
     import dataclasses
 
-    from fieldste.learn.trainer import RESUME_CHANGEABLE
-
+    RESUME_CHANGEABLE = _resume_changeable()
     cost = load_train_config(str(TRAIN_CONFIG_DIR / "train-step-cost.yaml"))
     low = load_train_config(str(TRAIN_CONFIG_DIR / "train-step-cost-low-floor.yaml"))
     assert (cost.bc_floor, low.bc_floor) == (0.5, 0.1)
@@ -153,8 +159,7 @@ def test_the_high_step_cost_config_is_the_low_floor_config_at_three_times_the_co
     on --resume, so the config is for a warm start (--init-from)."""
     import dataclasses
 
-    from fieldste.learn.trainer import RESUME_CHANGEABLE
-
+    RESUME_CHANGEABLE = _resume_changeable()
     low = load_train_config(str(TRAIN_CONFIG_DIR / "train-step-cost-low-floor.yaml"))
     high = load_train_config(str(TRAIN_CONFIG_DIR / "train-step-cost-high.yaml"))
     assert (low.step_cost, high.step_cost) == (0.1, 0.3)
@@ -168,8 +173,7 @@ def test_the_no_floor_config_is_the_low_floor_config_without_a_cloning_floor():
     0.1), a key that may change on --resume: past the cloning decay the actor loss is pure SAC (eq. 27)."""
     import dataclasses
 
-    from fieldste.learn.trainer import RESUME_CHANGEABLE
-
+    RESUME_CHANGEABLE = _resume_changeable()
     low = load_train_config(str(TRAIN_CONFIG_DIR / "train-step-cost-low-floor.yaml"))
     none = load_train_config(str(TRAIN_CONFIG_DIR / "train-step-cost-no-floor.yaml"))
     assert (low.bc_floor, none.bc_floor) == (0.1, 0.0)
