@@ -1,6 +1,7 @@
 # A simulated mission (simulated drivers, simulated time): the same set-up as lab-limo.yaml without hardware.
-#   fieldste mission --config deploy/sim.yaml          (a few seconds)
-#   fieldste demo --config deploy/sim.yaml --hil       (the real drivers against the emulators, real time)
+#   fieldste mission --config deploy/sim.yaml                (a few seconds)
+#   fieldste demo --config deploy/sim.yaml --hil --seed 50   (the real drivers against the emulators, real time,
+#       about a minute: the hil demo stops after 25 steps; infotaxis solves seed 50 in about 12, seed 7 in about 46)
 env: lab
 robot_id: sim1
 seed: 7
