@@ -64,6 +64,7 @@ def _scenarios_run(args: argparse.Namespace) -> int:
     from fieldste.config import load_env_config
     from fieldste.scenarios import generate_scenarios
     _positive("--n", args.n)
+    _positive("--seed", args.seed, 0)
     scs = generate_scenarios(load_env_config(args.env), args.n, args.seed)
     text = "".join(sc.to_json() + "\n" for sc in scs)
     if args.out == "-":
@@ -117,6 +118,7 @@ def _evaluate_run(args: argparse.Namespace) -> int:
     from fieldste.config import load_env_config
     from fieldste.evaluate import PAPER_TABLE_IV, evaluate, format_table, load_scenarios_for
     _positive("--workers", args.workers)
+    _positive("--seed", args.seed, 0)
     if args.ray is not None and args.workers != 1:
         raise ConfigError("--ray and --workers: choose one (Ray runs one task per CPU of the cluster)")
     if args.headings is not None:

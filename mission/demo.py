@@ -1,8 +1,10 @@
 """``fieldste demo``: a headless simulated mission on the embedded default config (the lab set-up, simulated
 drivers, simulated clock), with a progress line per step. It ends with the estimate, the error to the true
 source and the distance travelled, and leaves a run folder: ``mission.jsonl`` (the mission log),
-``summary.json`` (``success``, ``estimate_xyq``, ``error_m``, ``steps``, ``travel_m``, ``decision_ms_median``) and
-``mission.png`` (the trajectory over the plume and the final belief).
+``config.yaml`` (the config it ran: ``fieldste mission --config`` it with ``--resume`` to continue an interrupted
+demo, :func:`resume_command`), ``summary.json`` (``success``, ``estimate_xyq``, ``error_m``, ``steps``,
+``travel_m``, ``decision_ms_median``) and ``mission.png`` (the trajectory over the plume and the final belief;
+without matplotlib the demo ends as usual and says how to get it).
 
 ``--hil`` runs the same mission through the real drivers against the device emulators: the Limo and the SCD30
 on ptys, the FAST-LIO2 pose over Zenoh on 127.0.0.1 (multicast scouting off). That runs in real time, so the
@@ -36,14 +38,16 @@ from mission.config import (
 )
 from mission.exits import Interrupted, stop_signals
 from mission.launch import describe_run
-from mission.log import LOG_NAME, MissionLog, read_log
+from mission.log import LOG_NAME, LogBusy, MissionLog, log_holder, read_log
 from mission.plot import save_mission_png
+from mission.progress import ProgressPrinter, end_line, save_figure
 from mission.replay import mission_figure
 from mission.rig import build_rig
 from mission.runner import MissionResult, MissionRunner, make_mission_policy
 from mission.telemetry import TELEMETRY_PORT
 
 DEFAULT_TELEMETRY = f"tcp/127.0.0.1:{TELEMETRY_PORT}"
+CONFIG_NAME = "config.yaml"
 SUMMARY_KEYS = ("success", "estimate_xyq", "error_m", "steps", "travel_m", "decision_ms_median")
 HIL_MAX_STEPS = 25
 HIL_DEFAULT_SEED = 50   # without --seed (and --config), --hil takes a scenario solved in ~7 steps (under a minute)
@@ -79,43 +83,41 @@ def hil_config(cfg: MissionConfig, max_steps: Optional[int] = None) -> MissionCo
     return override(cfg, ch)
 
 
-class ProgressPrinter:
-    """One line per step (and per notable phase change) to ``stream``."""
-
-    def __init__(self, stream: Optional[TextIO] = None, mg_m3_per_ppm: Optional[float] = None):
-        self.stream = stream
-        self.mg_m3_per_ppm = mg_m3_per_ppm   # shows the SCD30's ppm (above background) beside mg/m^3
-
-    def __call__(self, kind: str, d: Dict[str, Any]) -> None:
-        if kind == "decision":
-            ex, ey, q = d["estimate_xyq"]
-            note = "  (kept inside the area)" if d["corrected"] else ""
-            ppm = d.get("excess_ppm")
-            if ppm is None and self.mg_m3_per_ppm:
-                ppm = d["z_mg_m3"] / self.mg_m3_per_ppm
-            ppm_text = "" if ppm is None else f" ({ppm:6.1f} ppm above background)"
-            self._p(f"step {d['step']:3d}/{d['max_steps']}  t {d['t_s']:7.1f} s  at ({d['x_m']:5.2f}, "
-                    f"{d['y_m']:5.2f})  z {d['z_mg_m3']:7.1f} mg/m^3{ppm_text}  estimate ({ex:5.2f}, {ey:5.2f}) "
-                    f"q {q:6.1f} mg/s  std {d['std_xy_m']:5.2f} m  heading {math.degrees(d['heading_rad']):6.1f} "
-                    f"deg  decision {d['decision_ms']:6.1f} ms{note}")
-        elif kind == "phase" and (d["phase"] in ("SETTLE", "HOLD", "TERMINATE") or d["event"] in
-                                  ("settled", "hold_cleared", "resume", "start")):
-            extra = f"  ({d['detail']})" if d.get("detail") else ""
-            self._p(f"t {d['t_s']:7.1f} s  phase {d['phase']} [{d['event']}]{extra}")
-
-    def _p(self, text: str) -> None:
-        stream = self.stream if self.stream is not None else sys.stdout
-        stream.write(text + "\n")
-        stream.flush()
-
-
-def write_outputs(out_dir: Path, result: MissionResult, runner: MissionRunner) -> Tuple[Path, Path]:
-    """summary.json and mission.png in ``out_dir``."""
+def write_outputs(out_dir: Path, result: MissionResult, runner: MissionRunner,
+                  say: Callable[[str], None] = print) -> Tuple[Path, Optional[Path]]:
+    """summary.json and mission.png in ``out_dir``; without matplotlib no figure (None) and ``say`` tells how to
+    get it."""
     summary = result.summary()
     assert tuple(summary) == SUMMARY_KEYS
     sp = out_dir / "summary.json"
     sp.write_text(json.dumps(summary, indent=1) + "\n")
-    return sp, save_mission_png(mission_figure(read_log(runner.log.path), runner.pf), out_dir / "mission.png")
+    return sp, save_figure(out_dir, runner.log.path,
+                           lambda png: save_mission_png(mission_figure(read_log(runner.log.path), runner.pf), png),
+                           say)
+
+
+def write_config(out_dir: Path, cfg: MissionConfig) -> Path:
+    """The mission config the demo runs (``--hil``'s shortened drivers, ``--telemetry`` included) as
+    ``config.yaml`` in the run folder: ``fieldste mission --config`` it to resume the same run."""
+    import yaml
+    p = out_dir / CONFIG_NAME
+    p.write_text("# the config this demo ran; resume it with: fieldste mission --config " + str(p) + " --resume "
+                 + str(out_dir / LOG_NAME) + "\n" + yaml.safe_dump(to_dict(cfg), sort_keys=False))
+    return p
+
+
+def with_telemetry(cfg: MissionConfig, endpoint: str) -> MissionConfig:
+    """``cfg`` publishing telemetry as ``--telemetry ENDPOINT`` does (listening on it, no remote commands)."""
+    from drivers.zenoh_session import ZenohSessionConfig
+    tc = dataclasses.replace(cfg.telemetry, enabled=True, session=ZenohSessionConfig(listen=(endpoint,)))
+    return dataclasses.replace(cfg, telemetry=tc)
+
+
+def resume_command(log_path: str) -> str:
+    """The command that resumes the demo of ``log_path``: its run folder's config.yaml names the drivers, the clock
+    and telemetry; everything that decides the estimate comes from the log's header."""
+    cfg = Path(log_path).parent / CONFIG_NAME
+    return f"fieldste mission{' --config ' + str(cfg) if cfg.is_file() else ''} --resume {log_path}"
 
 
 def default_out_dir(cfg: MissionConfig, hil: bool) -> Path:
@@ -161,6 +163,8 @@ def run_demo(hil: bool = False, seed: Optional[int] = None, out: Optional[str] =
     ``onnx:PATH`` in place of the config's."""
     if max_steps is not None and max_steps < 1:
         raise ConfigError(f"--max-steps must be >= 1, got {max_steps}")
+    if seed is not None and seed < 0:
+        raise ConfigError(f"--seed must be >= 0, got {seed}")
     if cfg is None:
         cfg = load_mission_config(config) if config else default_mission_config()
         if hil and seed is None and not config:
@@ -177,11 +181,14 @@ def run_demo(hil: bool = False, seed: Optional[int] = None, out: Optional[str] =
         cfg = dataclasses.replace(cfg, max_steps=int(max_steps))
     env = cfg.env_config()
     out_dir = Path(out) if out else default_out_dir(cfg, hil)
+    holder = log_holder(out_dir / LOG_NAME)
+    if holder is not None:                      # another demo writes there now: neither reuse nor resume it
+        raise LogBusy(out_dir / LOG_NAME, holder)
     if (out_dir / LOG_NAME).exists() and (out_dir / LOG_NAME).stat().st_size > 0:
         raise ConfigError(f"run folder {out_dir} already holds a mission log: choose another --out")
     if realtime is not None and cfg.drivers.kind != "sim":
         raise ConfigError("--realtime paces a simulated clock; --hil already runs in real time")
-    pr = ProgressPrinter(stream, mg_m3_per_ppm=cfg.conversion.factor())
+    pr = ProgressPrinter(stream)
     if hil:
         pr._p(f"fieldste demo --hil: {describe_run(cfg)}, multicast off; shortened: settle "
               f"{cfg.sampling.settle_s:g} s, recovery {cfg.sampling.recovery_s:g} s, SCD30 tau63 "
@@ -217,6 +224,7 @@ def run_demo(hil: bool = False, seed: Optional[int] = None, out: Optional[str] =
               f"{-math.cos(sc.chi_rad):.2f})")
     try:
         with MissionLog(out_dir / LOG_NAME, fsync=cfg.log.fsync) as log:
+            write_config(out_dir, cfg if telemetry is None else with_telemetry(cfg, telemetry))
             runner = MissionRunner(cfg, rig, log, env=env, policy=policy, policy_info=info, progress=pr,
                                    telemetry=tel)
             t0 = time.monotonic()
@@ -232,15 +240,10 @@ def run_demo(hil: bool = False, seed: Optional[int] = None, out: Optional[str] =
         rig.close()
         if tel is not None:
             tel.close()
-    sp, pp = write_outputs(out_dir, result, runner)
-    ex, ey, q = result.estimate_xyq
-    err = "-" if result.error_m is None else f"{result.error_m:.2f} m"
-    med = "-" if result.decision_ms_median is None else f"{result.decision_ms_median:.1f} ms"
-    pr._p(f"end: {result.reason}{' (' + result.detail + ')' if result.detail else ''} after {result.steps} steps; "
-          f"estimate ({ex:.2f}, {ey:.2f}) q {q:.1f} mg/s, std {result.std_xy_m:.3f} m; error to the true source "
-          f"{err}; travelled {result.travel_m:.2f} m; decision median {med}; success {result.success}; "
-          f"{wall:.1f} s wall")
-    pr._p(f"run folder: {out_dir}  ({LOG_NAME}, {sp.name}, {pp.name})")
+    pr._p(end_line(result, wall))
+    sp, pp = write_outputs(out_dir, result, runner, say=pr._p)
+    names = [LOG_NAME, CONFIG_NAME, sp.name] + ([pp.name] if pp is not None else [])
+    pr._p(f"run folder: {out_dir}  ({', '.join(names)})")
     return result, out_dir
 
 
@@ -273,9 +276,13 @@ def run_cli(args) -> int:
                                  policy=args.policy, allow_other_env=args.allow_other_env)
     except Interrupted as exc:
         sys.stderr.write(f"fieldste demo: interrupted by {exc.name}: the base was stopped and the log records it; "
-                         f"resume with: fieldste mission --resume {exc.log_path}\n")
+                         f"resume with: {resume_command(str(exc.log_path))}\n")
         return exc.exit_code
+    except LogBusy as exc:
+        sys.stderr.write(f"fieldste demo: error: {exc}\n")
+        return exits.LOCKED
     return exits.for_result(result.reason, result.success)
 
 
-__all__ = ["run_demo", "hil_config", "override", "SUMMARY_KEYS", "write_outputs"]
+__all__ = ["run_demo", "hil_config", "override", "SUMMARY_KEYS", "write_outputs", "write_config", "resume_command",
+           "ProgressPrinter"]

@@ -26,7 +26,7 @@ DRIVER_START = 3       # a driver could not be opened at start-up
 ABORT = 4              # the operator aborted (telemetry command)
 FAILSAFE = 5           # a failsafe STOP ended the mission
 ESTOP = 6              # the base reported its E-stop
-LOCKED = 7             # another mission holds this robot's lock
+LOCKED = 7             # another mission holds this robot's lock, or another run writes the log
 MISSED = 8             # ended normally, but the estimate missed the true source (simulation only)
 INTERRUPTED = 130      # SIGINT (Ctrl-C, systemctl stop with KillSignal=SIGINT)
 TERMINATED = 143       # SIGTERM
@@ -39,7 +39,8 @@ TABLE: Tuple[ExitCode, ...] = (
     ExitCode(ABORT, "abort", "the operator aborted the mission", False),
     ExitCode(FAILSAFE, "failsafe", "a failsafe STOP ended the mission (the result's `detail` names it)", False),
     ExitCode(ESTOP, "estop", "the base reported its E-stop", False),
-    ExitCode(LOCKED, "locked", "another mission holds this robot's lock (`--check` refuses too)", False),
+    ExitCode(LOCKED, "locked", "another mission holds this robot's lock (`--check` refuses too), or another run is "
+             "writing the mission log", False),
     ExitCode(MISSED, "missed", "ended normally, but the estimate is further than `success_radius_m` from the "
              "true source (simulation only)", False),
     ExitCode(INTERRUPTED, "interrupted", "SIGINT: the base got a zero command, the log records `interrupted`; "

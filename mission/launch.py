@@ -5,6 +5,9 @@ demo`` call :func:`run_mission`.
 - **Lock** (:class:`RobotLock`): one mission (or ``--check``) per robot at a time, an ``flock`` on
   ``<lock_dir>/fieldste-<robot_id>.lock`` (:func:`lock_path`); a second one is refused (exit 7) and says who
   holds it. Real drivers always lock; sim and hil missions only with ``lock_dir`` set.
+- **Log lock**: the mission log itself is ``flock``-ed while it is written (:class:`mission.log.MissionLog`); a
+  second run into the same folder, or a ``--resume`` of a live log, is refused naming the holder's pid
+  (:class:`mission.log.LogBusy`, exit 7), never offered for resume.
 - **Crash pointer** (``--resume-after-crash FILE``): while a mission runs, FILE holds its log path; every ending
   but a crash removes it. A start that finds FILE resumes that log (the previous process crashed or was killed);
   the service keeps FILE in its RuntimeDirectory, so a reboot or a stop starts a new mission.
@@ -27,7 +30,16 @@ from drivers.interfaces import Clock
 from fieldste.scenarios import Scenario, ScenarioError
 from mission.config import MissionConfig, add_allow_other_env, with_allow_other_env
 from mission.exits import Interrupted
-from mission.log import LOG_NAME, LogContents, LogError, MissionLog, has_complete_record, read_log
+from mission.log import (
+    LOG_NAME,
+    LogBusy,
+    LogContents,
+    LogError,
+    MissionLog,
+    has_complete_record,
+    log_holder,
+    read_log,
+)
 from mission.rig import build_rig
 from mission.runner import MissionResult, MissionRunner, make_mission_policy
 
@@ -193,6 +205,9 @@ def run_mission(cfg: MissionConfig, out_dir: Optional[str] = None, resume_log: O
     a crash)."""
     from fieldste.config import EnvConfig, from_dict
     if resume_log is not None:
+        holder = log_holder(resume_log)
+        if holder is not None:               # a live mission's log: never resumed beside it
+            raise LogBusy(Path(resume_log), holder)
         contents = _resume_contents(resume_log)
         try:
             cfg = science_from_header(cfg, contents.header)
@@ -307,7 +322,7 @@ def run_cli(args) -> int:
     from drivers.errors import DriverError
     from mission import exits
     from mission.config import default_mission_config, load_mission_config
-    from mission.demo import ProgressPrinter
+    from mission.progress import ProgressPrinter
     cfg = load_mission_config(args.config) if args.config else default_mission_config()
     cfg = with_allow_other_env(cfg, args.allow_other_env)
     if args.check:
@@ -325,6 +340,7 @@ def run_cli(args) -> int:
     refused = _confirm(cfg, args.yes)
     if refused is not None:
         return refused
+    t0 = time.monotonic()
     try:
         with exits.stop_signals():
             result = run_mission(cfg, out_dir=args.out, resume_log=resume, progress=ProgressPrinter(),
@@ -334,7 +350,7 @@ def run_cli(args) -> int:
         _err(f"interrupted by {exc.name}: the base was stopped and the log records it; resume with: "
              f"fieldste mission{cfg_arg} --resume {exc.log_path}")
         return exc.exit_code
-    except RobotLocked as exc:
+    except (RobotLocked, LogBusy) as exc:
         _err(str(exc))
         return exits.LOCKED
     except DriverStartError as exc:
@@ -343,6 +359,27 @@ def run_cli(args) -> int:
     except DriverError as exc:
         _err(f"driver error: {exc}")
         return exits.CRASH
-    print(json.dumps({"reason": result.reason, "detail": result.detail, "log": result.log_path,
-                      **result.summary()}))
+    _end(result, time.monotonic() - t0)
     return exits.for_result(result.reason, result.success)
+
+
+def _end(result: MissionResult, wall_s: float) -> None:
+    """The demo's end sentence, ``mission.png`` (when matplotlib is there) and the run folder's contents."""
+    from mission.progress import end_line, save_figure
+    log_path = Path(result.log_path)
+    print(end_line(result, wall_s))
+    png = save_figure(log_path.parent, log_path, lambda p: _draw(log_path, p), print)
+    names = [LOG_NAME, "summary.json"] + ([png.name] if png is not None else [])
+    print(f"run folder: {log_path.parent}  ({', '.join(names)})")
+
+
+def _draw(log_path: Path, png: Path) -> Path:
+    """The mission's figure from its log (before the first reading: the prior belief)."""
+    from mission.plot import save_mission_png
+    from mission.replay import NothingToReplay, filter_from_log, mission_figure
+    log = read_log(log_path)
+    try:
+        fig = mission_figure(log)
+    except NothingToReplay:
+        fig = mission_figure(log, filter_from_log(log)[1])
+    return save_mission_png(fig, png)

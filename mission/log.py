@@ -40,6 +40,47 @@ class LogExists(LogError):
         self.path = path
 
 
+class LogBusy(LogError):
+    """Another process is writing this mission log now (it holds the log's lock): nothing to resume or reuse."""
+
+    def __init__(self, path: Path, pid: Optional[int] = None):
+        who = "another process" if pid is None else f"process {pid}"
+        super().__init__(f"mission log {path} is being written by {who} now (a mission or demo holds it): let that "
+                         f"run end, or choose another run folder")
+        self.path, self.pid = path, pid
+
+
+def _try_lock(fd: int) -> bool:
+    import fcntl
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        return False
+    return True
+
+
+def log_holder(path: str | Path, locks: str = "/proc/locks") -> Optional[int]:
+    """The pid of the process whose :class:`MissionLog` holds the log at ``path`` now, or None (no writer, or a
+    system without ``/proc/locks``). Reads the kernel's lock table: a look that takes no lock itself, so it can
+    never make a starting writer fail."""
+    try:
+        st = os.stat(path)
+        table = Path(locks).read_text()
+    except OSError:
+        return None
+    dev = f"{os.major(st.st_dev):02x}:{os.minor(st.st_dev):02x}:{st.st_ino}"
+    for line in table.splitlines():
+        f = line.split()
+        if len(f) >= 6 and f[1] == "FLOCK" and f[3] == "WRITE" and f[5] == dev and f[4].isdigit():
+            return int(f[4])
+    return None
+
+
+def log_busy(path: str | Path) -> bool:
+    """Whether a running :class:`MissionLog` (in this process or another) holds the log at ``path`` now."""
+    return log_holder(path) is not None
+
+
 def has_complete_record(path: Path) -> bool:
     with open(path, "rb") as f:
         for line in f:
@@ -95,6 +136,7 @@ class MissionLog:
         self.fsync = bool(fsync)
         self.append = bool(append)
         self._f = None
+        self._flock_fd: Optional[int] = None   # the writer's exclusive flock on the log (see LogBusy)
         self._lock = threading.Lock()       # records from other threads (operator commands) never interleave
         self.records_written = 0
         self.torn_bytes_dropped = 0
@@ -105,6 +147,20 @@ class MissionLog:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         if self.path.exists() and not self.path.is_file():
             raise LogError(f"mission log {self.path} is not a regular file")
+        fd = os.open(str(self.path), os.O_RDWR | os.O_CREAT, 0o644)
+        if not _try_lock(fd):        # checked before anything is read or cut: a live log is never touched
+            os.close(fd)
+            raise LogBusy(self.path, log_holder(self.path))
+        self._flock_fd = fd
+        try:
+            self._open_locked()
+        except BaseException:
+            self._flock_fd = None
+            os.close(fd)
+            raise
+        return self
+
+    def _open_locked(self) -> None:
         if not self.append and self.path.exists() and self.path.stat().st_size > 0:
             if has_complete_record(self.path):
                 raise LogExists(self.path)
@@ -124,7 +180,6 @@ class MissionLog:
                     with open(self.path, "r+b") as f:
                         f.truncate(keep)
         self._f = open(self.path, "a", encoding="utf-8")
-        return self
 
     def write(self, rtype: str, t_s: float, **fields: Any) -> Dict[str, Any]:
         if self._f is None:
@@ -155,6 +210,9 @@ class MissionLog:
             if self.fsync:
                 os.fsync(f.fileno())
             f.close()
+        fd, self._flock_fd = self._flock_fd, None
+        if fd is not None:
+            os.close(fd)             # closing drops the flock
 
     def __enter__(self) -> MissionLog:
         return self.open()

@@ -114,7 +114,7 @@ def export_mcap(log_path: Union[str, Path], mcap_path: Union[str, Path], overwri
     log: LogContents = read_log(log_path)
     out = Path(mcap_path)
     if out.exists() and not overwrite:
-        raise FileExistsError(f"{out} already exists (choose another --mcap file or delete it)")
+        raise FileExistsError(f"{out} already exists: add --force to overwrite it, or choose another --mcap file")
     out.parent.mkdir(parents=True, exist_ok=True)
     h = log.header
     robot_id = str(h.get("robot_id") or "robot")

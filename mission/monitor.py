@@ -367,13 +367,13 @@ def _robot_lines(v: RobotView, now_s: Optional[float]) -> List[str]:
                      f"{flag.get('pose', '')}   trajectory {len(v.trajectory_xy_m)} pts, {v.travelled_m:.2f} m")
     if v.reading is not None:
         r = v.reading
-        lines.append(f"  reading   {_f(r.co2_ppm, '.1f')} ppm (background {_f(r.background_ppm, '.1f')}) -> "
-                     f"{_f(r.concentration_mg_m3, '.4g')} mg/m^3 at ({_f(r.x_m)}, {_f(r.y_m)})"
+        lines.append(f"  reading   {_f(r.co2_ppm, '.1f')} ppm (background {_f(r.background_ppm, '.1f')} ppm) -> "
+                     f"{_f(r.concentration_mg_m3, '.4g')} mg/m^3 at ({_f(r.x_m)} m, {_f(r.y_m)} m)"
                      f"{flag.get('reading', '')}   {v.n_readings} reading(s)")
     if v.estimate is not None:
         e = v.estimate
-        lines.append(f"  estimate  x {_f(e.mean_xyq[0])} y {_f(e.mean_xyq[1])} q {_f(e.mean_xyq[2], '.3g')}"
-                     f"  std {_f(e.std_xyq[0])}/{_f(e.std_xyq[1])}/{_f(e.std_xyq[2], '.3g')}"
+        lines.append(f"  estimate  x {_f(e.mean_xyq[0])} m  y {_f(e.mean_xyq[1])} m  q {_f(e.mean_xyq[2], '.3g')} mg/s"
+                     f"  std x {_f(e.std_xyq[0])} m, y {_f(e.std_xyq[1])} m, q {_f(e.std_xyq[2], '.3g')} mg/s"
                      f"  std_xy {_f(e.std_xy_m)} m  {'CONVERGED' if e.converged else 'searching'}"
                      f"  belief {len(e.belief_xyq)} of {e.n_particles} particles, n_eff {_f(e.n_eff, '.0f')}"
                      + flag.get("estimate", ""))
@@ -492,11 +492,13 @@ def map_figure(views: Mapping[str, RobotView], size_px: int = 480, area_m: Optio
     x0, x1, y0, y1 = map_bounds(views, area_m)
     span = max(x1 - x0, y1 - y0)
     ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, ec="0.4", lw=1.2))
+    drawn = False                       # anything of a robot on the map (else it says "no telemetry")
     for i, rid in enumerate(sorted(views)):
         v = views[rid]
         color = f"C{i % 10}"
         area = _area_of(v)
         bel = _belief_points(v, area)
+        drawn = drawn or bool(len(bel)) or bool(len(v.trajectory_xy_m))
         if len(bel):
             ax.scatter(bel[:, 0], bel[:, 1], s=6, color=color, alpha=0.3, lw=0)
         traj = thin(v.trajectory_xy_m)
@@ -509,13 +511,18 @@ def map_figure(views: Mapping[str, RobotView], size_px: int = 480, area_m: Optio
             ax.plot([p.x_m, p.x_m + tick * math.cos(p.yaw_rad)], [p.y_m, p.y_m + tick * math.sin(p.yaw_rad)],
                     "-", color=color, lw=2)
             ax.plot([p.x_m], [p.y_m], "o", color=color, ms=8, mec="black", mew=0.6, label=label)
+            drawn = True
         else:
             ax.plot([], [], "o", color=color, ms=8, label=label + " (no plausible pose)")
         if v.estimate is not None and not _bad(v, "estimate"):
             e = v.estimate
             ax.plot([e.mean_xyq[0]], [e.mean_xyq[1]], "x", color="black", ms=10, mew=2)
+            drawn = True
             if _finite(e.std_xy_m) and 0 < e.std_xy_m < 2 * span:
                 ax.add_patch(Circle(tuple(e.mean_xyq[:2]), e.std_xy_m, fill=False, ec="black", lw=1))
+    if not drawn:
+        ax.text(0.5, 0.5, "no telemetry" + ("" if views else " (no robot seen yet)"), transform=ax.transAxes,
+                ha="center", va="center", fontsize=11, color="0.35")
     ax.plot([], [], "x", color="black", ms=8, mew=2, label="estimate (circle: std_xy)")
     half = 0.5 * span * 1.06                # a square view around the bounds, 3 % margin
     cx, cy = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
@@ -547,15 +554,20 @@ def run(args: argparse.Namespace, clock: Optional[Clock] = None) -> int:
     2 when the session cannot open."""
     clk: Clock = clock if clock is not None else MonotonicClock()
     if args.robot != "*":
-        check_robot_id(args.robot)
+        try:
+            check_robot_id(args.robot)
+        except ValueError as exc:
+            raise ValueError(f"--robot: {exc}") from None
     connect = tuple(args.connect or ())
     listen = tuple(args.listen or ())
     if not connect and not listen:
         connect = (DEFAULT_CONNECT,)
     cfg = ZenohSessionConfig(mode=args.mode, connect=connect, listen=listen)
     duration = args.duration if args.duration is not None else (2.0 if args.once else math.inf)
-    if not duration >= 0 or args.interval <= 0:
-        raise ValueError(f"--duration must be >= 0 and --interval > 0, got {args.duration}, {args.interval}")
+    if not duration >= 0:
+        raise ValueError(f"--duration must be >= 0, got {args.duration}")
+    if not args.interval > 0:
+        raise ValueError(f"--interval must be > 0, got {args.interval}")
     try:
         mon = Monitor(cfg, robot=args.robot, clock=clk)
     except DriverError as exc:

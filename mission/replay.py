@@ -115,10 +115,14 @@ class ReplayReport:
     def text(self) -> str:
         def f(v):
             return "-" if v is None else "(" + ", ".join(f"{x:.4f}" for x in v) + ")"
+
+        def std(v):
+            return "-" if v is None else f"{float(v):.4f} m"
+        diff = "-" if self.max_abs_diff is None else f"{self.max_abs_diff:.3g}"
         lines = [f"measurements replayed: {self.n_measurements}",
-                 f"replayed estimate x, y, q: {f(self.replayed_xyq)}  std_xy {self.replayed_std_xy_m}",
-                 f"logged estimate   x, y, q: {f(self.logged_xyq)}  std_xy {self.logged_std_xy_m}",
-                 f"max abs difference: {self.max_abs_diff}",
+                 f"replayed estimate x, y, q: {f(self.replayed_xyq)}  std_xy {std(self.replayed_std_xy_m)}",
+                 f"logged estimate   x, y, q: {f(self.logged_xyq)}  std_xy {std(self.logged_std_xy_m)}",
+                 f"max abs difference: {diff}",
                  f"mission finished: {self.finished}" + ("  (last line truncated)" if self.truncated else ""),
                  "MATCH" if self.match else "MISMATCH"]
         return "\n".join(lines)
@@ -222,7 +226,14 @@ def mission_figure(log: LogContents, pf: Optional[ParticleFilter] = None,
 
 
 def run_cli(args: Any) -> int:
+    from fieldste.config import ConfigError
     from mission.plot import require_matplotlib, save_mission_png
+    if not args.tol >= 0:
+        raise ConfigError(f"--tol must be >= 0, got {args.tol}")
+    rng = getattr(args, "plume_range", None)
+    if rng is not None and not (0 < rng[0] < rng[1] < math.inf):
+        raise ConfigError(f"--plume-range LO HI must be 0 < LO < HI (mg/m^3; the colour scale is logarithmic), got "
+                          f"{rng[0]:g} {rng[1]:g}")
     if getattr(args, "png", None):
         require_matplotlib()
     log = read_log(args.log)
@@ -235,7 +246,6 @@ def run_cli(args: Any) -> int:
         return 1
     print(text)
     if getattr(args, "png", None):
-        rng = getattr(args, "plume_range", None)
         with _Fields(args.log, "draw the mission"):
             fig = mission_figure(log, plume_range_mg_m3=None if rng is None else tuple(rng))
         p = save_mission_png(fig, args.png)

@@ -168,6 +168,7 @@ class MissionRunner:
         self._last_base_ok = -math.inf
         self._last_health_s = -math.inf
         self._last_pose_log: Optional[Tuple[float, float, float]] = None
+        self._settle_second: Optional[Tuple[float, int]] = None
         self._cmd_lock = threading.Lock()
         self._abort = False
         self._pause = False
@@ -265,6 +266,8 @@ class MissionRunner:
                 self._do(a)
             if new.done:
                 return
+            if new.phase is Phase.SETTLE:
+                self._settle_progress(new)
             if actions == (Action.WAIT,):
                 self._wait()
 
@@ -409,6 +412,22 @@ class MissionRunner:
                        x_m=None if pos is None else pos[0], y_m=None if pos is None else pos[1])
         return s
 
+    def _settle_progress(self, st: MissionState) -> None:
+        """The SETTLE countdown for the progress callback, once per whole second of the mission clock."""
+        if self.progress is None:
+            return
+        now = self.clock.now()
+        elapsed = now - st.settle_start_s
+        second = (st.settle_start_s, int(math.floor(elapsed + 1e-9)))
+        if second == self._settle_second:
+            return
+        self._settle_second = second
+        n = len(self.background_samples)
+        self.progress("settle", {"t_s": now - self.t_start, "left_s": max(0.0, self.timing.settle_s - elapsed),
+                                 "settle_s": self.timing.settle_s, "samples": n,
+                                 "background_ppm": self.background_ppm if self.background_ppm is not None else
+                                 (float(np.median(self.background_samples)) if n else None)})
+
     def _background_ready(self) -> bool:
         if self.cfg.sampling.background == "fixed" or self.background_ppm is not None:
             return True
@@ -477,6 +496,12 @@ class MissionRunner:
         self.last_z = z
         self.flags.filter_updated = True
         self.flags.converged = converged
+        if self.progress is not None:
+            steps = self.state.steps if self.state is not None else 0
+            self.progress("update", {"n": n, "step": steps, "max_steps": self.env.max_steps, "x_m": m["x_m"],
+                                     "y_m": m["y_m"], "z_mg_m3": z, "estimate_xyq": est.mean_xyq,
+                                     "std_xy_m": est.std_xy_m, "converged": converged,
+                                     "final": converged or steps >= self.env.max_steps, "t_s": now - self.t_start})
 
     def _move(self) -> None:
         st = self.state

@@ -60,11 +60,26 @@ TESTS: Dict[str, Tuple[str, ...]] = {
     "drivers/limo/driver.py": ("tests/drivers/test_limo_driver.py",),
     "mission/failsafe.py": ("tests/mission/test_failsafe.py", "tests/mission/test_docs.py"),
     "mission/phases.py": ("tests/mission/test_phases.py", "tests/mission/test_docs.py"),
+    # what a run prints and the log's writer lock (issue 39): the fast tests of test_progress.py
+    "mission/progress.py": tuple(f"tests/mission/test_progress.py::test_{t}" for t in (
+        "step_lines_fit_100_columns_and_the_converging_update_has_its_own",
+        "a_step_line_at_the_largest_set_up_still_fits_100_columns", "the_step_limit_update_is_labelled_as_such",
+        "settle_counts_down_one_line_per_10_s_of_the_simulated_clock",
+        "on_a_terminal_the_countdown_is_one_live_line_that_gives_way_to_the_next",
+        "a_fixed_background_is_said_to_be_fixed", "the_end_sentence_leaves_out_what_a_real_mission_cannot_know")),
+    "mission/log.py": ("tests/mission/test_log.py",
+                       "tests/mission/test_progress.py::test_a_log_another_run_is_writing_is_neither_reused_nor_"
+                       "offered_for_resume", "tests/mission/test_progress.py::test_the_log_holder_is_read_from_the_"
+                       "kernel_lock_table"),
     # the training code (issue 15: new code comes with tests a mutation run cannot slip past); needs torch
     "fieldste/learn/sac.py": ("tests/learn/test_sac.py", "tests/learn/test_learner.py"),
     "fieldste/learn/nets.py": ("tests/learn/test_nets.py",),
     "fieldste/learn/learner.py": ("tests/learn/test_learner.py",),
     "fieldste/learn/replay.py": ("tests/learn/test_replay.py", "tests/learn/test_learner.py"),
+    # issue 39: a model's env at run time, and the figures a person reads
+    "fieldste/onnx_policy.py": ("tests/mission/test_onnx_policy.py", "tests/test_models.py"),
+    "fieldste/learn/curve.py": ("tests/learn/test_curve.py",),
+    "mission/plot.py": ("tests/mission/test_plot.py",),
 }
 
 OPERATORS = ("cmp_flip", "arith_swap", "num_inc", "num_dec", "num_neg", "bool_flip", "not_cond", "andor_swap",

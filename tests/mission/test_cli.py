@@ -105,8 +105,11 @@ def test_mission_runs_and_resume_of_a_finished_log_is_refused(tmp_path, capsys):
     cfg = tmp_path / "m.yaml"
     cfg.write_text("seed: 10\nmax_steps: 40\n")
     assert main(["mission", "--config", str(cfg), "--out", str(tmp_path / "r")]) == 0
-    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    assert out["reason"] == "converged" and set(SUMMARY_KEYS) <= set(out)
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert lines[-2].startswith("end: converged after ") and "error to the true source" in lines[-2]   # as demo
+    assert lines[-1] == f"run folder: {tmp_path / 'r'}  (mission.jsonl, summary.json, mission.png)"
+    assert tuple(json.loads((tmp_path / "r" / "summary.json").read_text())) == SUMMARY_KEYS
+    assert read_png_size((tmp_path / "r" / "mission.png").read_bytes()) == (1300, 650)
     assert main(["mission", "--config", str(cfg), "--resume", str(tmp_path / "r" / "mission.jsonl")]) == 2
 
 

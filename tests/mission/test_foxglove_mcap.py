@@ -160,7 +160,8 @@ def test_the_cli_writes_the_file_and_refuses_to_overwrite_it(exported, tmp_path,
     assert f"wrote {out}" in text and f"{topic_for(ROBOT, 'particles')}" in text
     assert read_mcap(out)[0].statistics.message_count == exported["summary"].statistics.message_count
     assert main(["replay", str(exported["log_path"]), "--mcap", str(out)]) == 2
-    assert "already exists" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert f"{out} already exists: add --force to overwrite it, or choose another --mcap file" in err
     assert main(["replay", str(exported["log_path"]), "--mcap", str(out), "--force"]) == 0
 
 

@@ -53,8 +53,7 @@ def test_a_mission_stopped_by_a_failsafe_exits_5(tmp_path, capsys):
     p = write_cfg(tmp_path, "max_steps: 5\nsampling: {read_timeout_s: 0.5, settle_s: 1.0}\n"
                             "drivers: {sim: {gas_interval_s: 1000}}\n")
     assert main(["mission", "--config", str(p), "--out", str(tmp_path / "r")]) == exits.FAILSAFE
-    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    assert (out["reason"], out["detail"]) == ("failsafe", "sensor_errors")
+    assert "\nend: failsafe (sensor_errors) after 0 steps; " in capsys.readouterr().out
 
 
 def test_demo_with_max_steps_0_is_refused(tmp_path, capsys):

@@ -125,8 +125,9 @@ def test_render_snapshot_shows_phase_pose_reading_estimate_and_health():
     assert "== limo1  ALIVE  phase ESTIMATE  step 7" in text
     assert "last message (2.0 s ago)" in text
     assert "x 4.50 m  y 2.75 m  yaw 22.9 deg   trajectory 8 pts, 3.91 m" in text
-    assert "612.5 ppm (background 420.0) -> 346.2 mg/m^3" in text
-    assert "estimate  x 6.00 y 6.00 q 2.05  std 0.21/0.19/0.4  std_xy 0.28 m  searching" in text
+    assert "612.5 ppm (background 420.0 ppm) -> 346.2 mg/m^3 at (" in text
+    assert ("estimate  x 6.00 m  y 6.00 m  q 2.05 mg/s  std x 0.21 m, y 0.19 m, q 0.4 mg/s  std_xy 0.28 m  "
+            "searching") in text
     assert "belief 32 of 2000 particles, n_eff 640" in text
     assert "health    WARN  [pose_jump]  drivers: base=ok gas=ok" in text
 
@@ -153,6 +154,19 @@ def test_map_draws_the_area_in_metres_and_each_robot(tmp_path):
     assert np.all(px == (31, 119, 180), axis=-1).sum() > 30        # the first robot's colour (matplotlib C0)
     w, h, _ = read_png(write_map_png({}, tmp_path / "e.png", size_px=64).read_bytes())
     assert (w, h) == (64, 64)
+
+
+def _texts(fig):
+    return [t.get_text() for t in fig.axes[0].texts]
+
+
+def test_an_empty_map_says_no_telemetry_and_a_map_with_data_does_not(tmp_path):
+    assert _texts(map_figure({}, size_px=400)) == ["no telemetry (no robot seen yet)"]
+    m = MonitorModel()
+    m.on_liveliness("fieldste/r9/alive", True, 1.0)                   # alive, nothing published yet
+    assert _texts(map_figure(m.snapshot(), size_px=400)) == ["no telemetry"]
+    assert _texts(map_figure(_demo_views(), size_px=400)) == []
+    write_map_png({}, tmp_path / "empty.png", size_px=400)
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -189,7 +203,7 @@ def test_monitor_view_from_real_telemetry_renders_a_snapshot_and_a_valid_png(tmp
             views = mon.snapshot()
             text = render_snapshot(views, now_s=mon.clock.now())
             assert "== limo1  ALIVE  phase SENSE  step 4" in text and "== limo2  ALIVE  phase SETTLE" in text
-            assert "estimate  x 5.00 y 6.00 q 2" in text and "std_xy 0.42 m" in text
+            assert "estimate  x 5.00 m  y 6.00 m  q 2" in text and "std_xy 0.42 m" in text
             assert "belief 64 of 500 particles" in text and "decision  step 4  heading 90.0 deg  2.5 ms" in text
             assert list(only2.snapshot()) == ["limo2"]
             w, h, px = read_png(write_map_png(views, tmp_path / "map.png", size_px=240).read_bytes())
@@ -238,7 +252,7 @@ def test_monitor_once_prints_one_snapshot_and_writes_the_png(tmp_path, capsys):
     out = capsys.readouterr().out
     assert rc == 0, out
     assert "fieldste monitor: 1 robot(s)" in out and "== limo1  ALIVE  phase SENSE  step 4" in out
-    assert "estimate  x 5.00 y 6.00" in out and f"map written to {tmp_path / 'm.png'}" in out
+    assert "estimate  x 5.00 m  y 6.00 m" in out and f"map written to {tmp_path / 'm.png'}" in out
     assert read_png((tmp_path / "m.png").read_bytes())[:2] == (480, 480)
 
 
