@@ -374,12 +374,16 @@ def evaluation_plot(summaries: Sequence[Dict], paper: Optional[Dict[str, Tuple[f
             ax.legend(loc="lower left", fontsize=8)
     sr_vals = [v for v in spans[ax_sr] if math.isfinite(v)] or [0.0, 100.0]
     lo_sr = max(0.0, min(min(sr_vals), 100.0) - 5.0)
-    ax_sr.set_xlim(lo_sr, 100.0 + 0.04 * (100.0 - lo_sr))   # a point at 100 % and its marker stay inside
+    edge = 0.04 * (100.0 - lo_sr)                           # a point at 0 % or 100 % and its marker stay inside
+    ax_sr.set_xlim(min(lo_sr, min(sr_vals) - edge), 100.0 + edge)
     mtd_vals = [v for v in spans[ax_mtd] if math.isfinite(v)]
     if mtd_vals:
         a, b = min(mtd_vals), max(mtd_vals)
         pad = 0.06 * (b - a) if b > a else max(1.0, 0.05 * abs(a))
         ax_mtd.set_xlim(a - pad, b + pad)            # the paper's diamond too, whole
+    else:
+        ax_mtd.text(0.5, 0.5, "no successful episode: no travel distance", transform=ax_mtd.transAxes, ha="center",
+                    va="center", fontsize=9, color="0.4")
     for ax, x, y, text in notes:
         _note(ax, x, y, text)
     steps_max = max(max((d["steps"] for d in s["episodes_detail"]), default=1) for s in summaries)

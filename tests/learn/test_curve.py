@@ -84,7 +84,7 @@ def test_a_one_point_series_is_drawn_with_a_marker_and_whole_episode_ticks(tmp_p
         (line,) = ax.lines
         assert list(line.get_xdata()) == [8] and line.get_marker() == "o" and line.get_markersize() > 0
         x0, x1 = ax.get_xlim()
-        assert x0 < 8 < x1
+        assert x0 < 8 < x1 and x0 + x1 == pytest.approx(16.0)       # the point in the middle
         assert all(float(t).is_integer() for t in ax.get_xticks())
     assert fig.axes[0].lines[0].get_ydata()[0] == pytest.approx(100.0)
     for ax in fig.axes[3:]:          # no value: says why, with no stray ticks
@@ -120,3 +120,21 @@ def test_write_learning_curve_reads_the_header_beside_the_metrics(tmp_path):
     assert png is not None and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert empty_panel_note("reward/intrinsic", curiosity=True) == "no values yet"
     assert empty_panel_note("reward/intrinsic", curiosity=False) == "no curiosity in this variant"
+
+
+def test_a_series_of_three_rows_is_a_line_without_markers(tmp_path):
+    fig = _figure(_run(tmp_path / "r", _rows(3)))
+    (line,) = fig.axes[0].lines
+    assert len(line.get_xdata()) == 3 and line.get_marker() in (None, "None", "", " ")
+
+
+def test_the_stage_legend_sits_below_the_panels_inside_the_figure(tmp_path):
+    fig = _figure(_run(tmp_path / "r", _rows()))
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    legend = fig.legends[0].get_window_extent(renderer)
+    page = fig.bbox
+    assert page.x0 <= legend.x0 and legend.x1 <= page.x1 and page.y0 <= legend.y0
+    for ax in fig.axes:
+        box = ax.get_tightbbox(renderer)
+        assert not legend.overlaps(box) and box.x0 >= page.x0 - 1 and box.x1 <= page.x1 + 1

@@ -395,3 +395,23 @@ def test_a_mission_config_may_allow_another_env(tmp_path):
     cfg = override(default_mission_config(), {"policy": {"onnx": str(p), "allow_other_env": True}})
     pol, info = make_mission_policy(cfg, cfg.env_config())
     assert info["allow_other_env"] is True and info["other_env"] == pol.other_env
+
+
+def test_a_model_of_an_env_not_embedded_without_its_geometry_is_checked_by_name_only(tmp_path):
+    import dataclasses
+    from fieldste.onnx_policy import model_geometry
+    hall = dataclasses.replace(ENV, name="hall", area_m=(20.0, 12.0), step_m=1.0)
+    assert model_geometry({"fieldste.env": "hall"}) == (None, None)
+    assert model_geometry({"fieldste.env": "hall", "fieldste.step_m": "1.0"}) == (None, 1.0)
+    assert model_geometry({"fieldste.env": "lab"}) == ((8.0, 8.0), 0.5)          # an embedded env's own
+    OnnxPolicy(env_model(tmp_path / "hall.onnx", {"fieldste.env": "hall"}), hall)
+    with pytest.raises(PolicyModelError, match=r"trained for env hall, asked to run in env lab \(8 m x 8 m, "
+                                               r"0.5 m steps\): the env name differs"):
+        OnnxPolicy(env_model(tmp_path / "hall.onnx", {"fieldste.env": "hall"}), ENV)
+
+
+def test_a_recorded_geometry_rounded_in_its_last_digits_still_fits(tmp_path):
+    meta = {"fieldste.env": "lab", "fieldste.area_m": "8.0000001,7.9999999", "fieldste.step_m": "0.50000001"}
+    OnnxPolicy(env_model(tmp_path / "lab.onnx", meta), ENV)
+    with pytest.raises(PolicyModelError, match="the area differs"):
+        OnnxPolicy(env_model(tmp_path / "lab.onnx", dict(meta, **{"fieldste.area_m": "8.001,8"})), ENV)

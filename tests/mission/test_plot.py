@@ -115,7 +115,7 @@ def test_the_evaluation_figure_shows_wilson_intervals_mtd_and_both_histograms(tm
     assert err.get_xscale() == "log" and [t.get_text() for t in err.get_legend().get_texts()] == \
         ["successes (99)", "failures (1)", "success radius 1 m"]
     assert [ln.get_xdata()[0] for ln in sr.lines if ln.get_marker() == "D"] == [87.6]
-    save_evaluation_png(args[0], tmp_path / "e.png", *args[1:])
+    assert save_evaluation_png(args[0], tmp_path / "e.png", *args[1:]) == tmp_path / "e.png"
     assert read_png_size((tmp_path / "e.png").read_bytes()) == (1200, 800)
 
 
@@ -207,3 +207,27 @@ def test_the_zoom_of_an_unconverged_belief_is_at_most_the_area_and_inside_it():
     (x0, x1), (y0, y1) = zoom.get_xlim(), zoom.get_ylim()
     assert (x0, x1, y0, y1) == pytest.approx((0.0, 8.0, 0.0, 8.0))
     assert "(8 m x 8 m)" in zoom.get_title()
+
+
+def test_a_run_without_successes_draws_no_mtd_point_and_keeps_its_sr_label_inside():
+    fig = evaluation_plot([_summary(0, 4)], success_radius_m=1.0)
+    _drawn(fig)
+    sr, mtd = fig.axes[:2]
+    assert [t.get_text() for t in mtd.texts] == ["no successful episode: no travel distance"]
+    assert sr.texts[0].get_text().startswith("0.0 % [")
+    assert _inside(sr.texts[0].get_window_extent(), sr.get_window_extent())
+
+
+def test_the_zoom_without_a_belief_is_a_metre_around_the_estimate_and_the_ellipse_is_centred_on_it():
+    zoom = mission_plot(MissionFigure(area_m=(8.0, 8.0), trajectory_xy_m=((1.0, 1.0),), title="bare",
+                                      estimate_xy_m=(3.0, 5.0))).axes[1]
+    assert zoom.get_xlim() == pytest.approx((2.5, 3.5)) and zoom.get_ylim() == pytest.approx((4.5, 5.5))
+    cov = np.array([[0.04, 0.0], [0.0, 0.01]])
+    main_ax = mission_plot(MissionFigure(area_m=(8.0, 8.0), trajectory_xy_m=((1.0, 1.0),), title="e",
+                                         estimate_xy_m=(3.0, 5.0), cov_xy_m2=cov)).axes[0]
+    (one,) = [ln for ln in main_ax.lines if ln.get_label() == "estimate 1-sigma ellipse"]
+    xs, ys = np.asarray(one.get_xdata()), np.asarray(one.get_ydata())
+    assert (xs.min() + xs.max()) / 2 == pytest.approx(3.0, abs=1e-3) and xs.max() - xs.min() == pytest.approx(0.4,
+                                                                                                             abs=1e-3)
+    assert (ys.min() + ys.max()) / 2 == pytest.approx(5.0, abs=1e-3) and ys.max() - ys.min() == pytest.approx(0.2,
+                                                                                                             abs=1e-3)
