@@ -70,7 +70,8 @@ TESTS: Dict[str, Tuple[str, ...]] = {
     "mission/log.py": ("tests/mission/test_log.py",
                        "tests/mission/test_progress.py::test_a_log_another_run_is_writing_is_neither_reused_nor_"
                        "offered_for_resume", "tests/mission/test_progress.py::test_the_log_holder_is_read_from_the_"
-                       "kernel_lock_table"),
+                       "kernel_lock_table", "tests/mission/test_progress.py::test_a_new_log_is_readable_by_others_"
+                       "and_an_existing_one_is_named"),
     # the training code (issue 15: new code comes with tests a mutation run cannot slip past); needs torch
     "fieldste/learn/sac.py": ("tests/learn/test_sac.py", "tests/learn/test_learner.py"),
     "fieldste/learn/nets.py": ("tests/learn/test_nets.py",),

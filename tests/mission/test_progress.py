@@ -22,6 +22,7 @@ from mission.config import load_mission_config
 from mission.demo import CONFIG_NAME, resume_command, run_demo
 from mission.log import LOG_NAME, LogBusy, MissionLog, log_busy, read_log
 from mission.progress import ERASE, LINE_WIDTH, ProgressPrinter, end_line, figure_skipped, step_line
+from tests.mission.test_launch import _spawn, _wait_for_line
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -57,9 +58,9 @@ def test_the_demo_keeps_the_readme_figures(demo0):
 def test_step_lines_fit_100_columns_and_the_converging_update_has_its_own(demo0):
     result, _, lines = demo0
     steps = [ln for ln in lines if ln.startswith("step ")]
-    assert len(steps) == 45 and max(len(ln) for ln in steps) <= LINE_WIDTH
+    assert len(steps) == 45 and max(len(ln) for ln in steps) <= 100 == LINE_WIDTH
     final = [ln for ln in lines if ln.startswith("converged ")]
-    assert len(final) == 1 and len(final[0]) <= LINE_WIDTH
+    assert len(final) == 1 and len(final[0]) <= 100
     assert lines.index(final[0]) == lines.index(steps[-1]) + 1           # right after the last move's line
     ex, ey, q = result.estimate_xyq
     assert f"est ({ex:.2f}, {ey:.2f}) q {q:4.0f} mg/s  std {result.std_xy_m:.2f} m" in final[0]
@@ -69,7 +70,7 @@ def test_a_step_line_at_the_largest_set_up_still_fits_100_columns():
     worst = {"step": 300, "max_steps": 300, "t_s": 9999.0, "x_m": 59.99, "y_m": 59.99, "z_mg_m3": 9999.9,
              "estimate_xyq": (59.99, 59.99, 9999.0), "std_xy_m": 59.99}
     line = step_line(f"step {300:3d}/300", worst)
-    assert len(line) <= LINE_WIDTH, line
+    assert len(line) <= 100, line
     assert line.startswith("step 300/300  t 9999 s  (59.99, 59.99)  z 9999.9 mg/m^3  est (59.99, 59.99) q 9999 mg/s")
     small = dict(worst, estimate_xyq=(1.0, 2.0, 3.456))                    # a small rate keeps its decimals
     assert "q 3.46 mg/s" in step_line("step   1/300", small)
@@ -179,25 +180,6 @@ assert "matplotlib" not in sys.modules
 # ------------------------------------------------------------------------------------------------ resume hint
 
 
-def _spawn(args, cwd: Path) -> subprocess.Popen:
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
-    return subprocess.Popen([sys.executable, "-m", "mission.cli", *args], cwd=str(cwd), env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-
-
-def _wait_for_line(proc: subprocess.Popen, needle: str, timeout_s: float = 90.0) -> str:
-    deadline = time.monotonic() + timeout_s
-    seen = ""
-    while time.monotonic() < deadline:
-        line = proc.stdout.readline()
-        seen += line
-        if needle in line:
-            return seen
-        if not line and proc.poll() is not None:
-            break
-    raise AssertionError(f"never saw {needle!r}: {seen}")
-
-
 def test_the_resume_hint_names_the_config_the_demo_ran(demo0, tmp_path):
     _, folder, _ = demo0
     log = folder / LOG_NAME
@@ -222,7 +204,7 @@ def test_an_interrupted_hil_demo_resumes_on_the_hil_drivers_with_the_hinted_comm
     out = tmp_path / "hil"
     proc = _spawn(["demo", "--hil", "--max-steps", "1", "--seed", "27", "--out", str(out)], ROOT)
     try:
-        _wait_for_line(proc, "phase SETTLE [start]")
+        _wait_for_line(proc, "phase SETTLE [start]", timeout_s=90.0)
         time.sleep(0.5)
         proc.send_signal(2)
         _, stderr = proc.communicate(timeout=60)
@@ -283,6 +265,22 @@ def test_the_log_holder_is_read_from_the_kernel_lock_table(tmp_path):
     assert log_holder(log, locks=str(table)) == 14          # only a whole-file write flock on this very file
     assert log_holder(log, locks=str(tmp_path / "none")) is None and log_holder(tmp_path / "gone") is None
     assert log_holder(log) is None
+
+
+def test_a_new_log_is_readable_by_others_and_an_existing_one_is_named(tmp_path):
+    import stat
+
+    from mission.log import LogExists
+    log = tmp_path / LOG_NAME
+    with MissionLog(log) as w:
+        w.write("header", 0.0, format="fieldste-mission-log/1")
+    umask = os.umask(0)
+    os.umask(umask)
+    assert stat.S_IMODE(os.stat(log).st_mode) == 0o644 & ~umask
+    assert read_log(log).header["type"] == "header"
+    with pytest.raises(LogExists) as exc:
+        MissionLog(log).open()
+    assert exc.value.path == log and not log_busy(log)        # the refused open left no lock behind
 
 
 @pytest.mark.timeout(180)
