@@ -143,8 +143,8 @@ def learning_curve_figure(m: Dict[str, List[Optional[float]]], header: Dict[str,
 
 def write_learning_curve(csv_path: str | Path, png_path: str | Path,
                          header: Optional[Dict[str, Any]] = None) -> Optional[Path]:
-    """The PNG path, or None (with no file written) when matplotlib is missing or there are no rows yet.
-    ``header``: the run's header (default: ``header.json`` beside ``csv_path``)."""
+    """The PNG path, or None (with no file written) when matplotlib is missing. Before the first metrics row the
+    figure says so. ``header``: the run's header (default: ``header.json`` beside ``csv_path``)."""
     try:
         import matplotlib  # noqa: F401
     except ImportError:
@@ -153,11 +153,25 @@ def write_learning_curve(csv_path: str | Path, png_path: str | Path,
                         "the numbers are in metrics.csv\n")
         return None
     m = read_metrics(csv_path) if Path(csv_path).is_file() else {}
-    if not m.get("episodes"):
-        return None
     run_dir = Path(csv_path).resolve().parent
-    fig = learning_curve_figure(m, read_header(run_dir) if header is None else header, run_dir.name)
+    if m.get("episodes"):
+        fig = learning_curve_figure(m, read_header(run_dir) if header is None else header, run_dir.name)
+    else:
+        fig = _no_rows_figure(run_dir.name)
     tmp = Path(png_path).with_name(Path(png_path).name + ".tmp.png")
     fig.savefig(tmp, dpi=80, bbox_inches="tight", pad_inches=0.1)    # tight: a last tick label at the edge stays whole
     tmp.replace(png_path)
     return Path(png_path)
+
+
+def _no_rows_figure(name: str):
+    """The learning curve of a run that has no metrics row yet (no episode has ended): a note, not empty axes."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    fig = Figure(figsize=(6, 2))
+    FigureCanvasAgg(fig)
+    ax = fig.subplots()
+    ax.axis("off")
+    ax.text(0.5, 0.5, f"{name}: no metrics row yet (no episode has ended);\nthe curve appears with the first row",
+            ha="center", va="center")
+    return fig

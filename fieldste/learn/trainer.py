@@ -462,7 +462,7 @@ class Trainer:
                         last_progress = now
                     self.collector.send("collect", self._weights())
                     self._learn()
-            if reason == "done" and self.c["csv_rows"] == 0 and self.window["success"]:
+            if self.c["csv_rows"] == 0 and self.window["success"]:
                 self._row()    # a run shorter than log_every_episodes: one row, so that metrics.csv has numbers
             self._progress()
             self._checkpoint()

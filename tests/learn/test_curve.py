@@ -138,3 +138,13 @@ def test_the_stage_legend_sits_below_the_panels_inside_the_figure(tmp_path):
     for ax in fig.axes:
         box = ax.get_tightbbox(renderer)
         assert not legend.overlaps(box) and box.x0 >= page.x0 - 1 and box.x1 <= page.x1 + 1
+
+
+def test_a_run_without_a_metrics_row_still_gets_a_learning_curve_that_says_so(tmp_path):
+    """``fieldste train`` always writes learning_curve.png: before the first row it is a note, not nothing."""
+    from fieldste.learn.curve import write_learning_curve
+    csv = tmp_path / "run" / "metrics.csv"
+    csv.parent.mkdir()
+    csv.write_text("episodes,env_steps,updates,wall_s\n")
+    png = write_learning_curve(csv, tmp_path / "run" / "learning_curve.png")
+    assert png is not None and png.stat().st_size > 0

@@ -468,6 +468,7 @@ def test_a_run_says_what_it_trains_and_warns_when_it_ends_before_its_first_updat
     assert progress and all(ln.startswith("ep 3/3 ") for ln in progress[-1:])
     rows = (tmp_path / "warm" / "metrics.csv").read_text().splitlines()
     assert len(rows) == 2 and rows[1].split(",")[0] == str(res.episodes)
+    assert (tmp_path / "warm" / "learning_curve.png").stat().st_size > 0
     for name, c, says in (("defaults", TrainConfig(envs=2, chunk_steps=1), "with the Table II defaults (the "
                            "paper's recipe; the shipped models' is --config fieldste/configs/train-sac-phase.yaml"),
                           ("other", dataclasses.replace(cfg, envs=2), "with a training config given without a file")):
