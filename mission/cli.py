@@ -385,6 +385,7 @@ def _train_run(args: argparse.Namespace) -> int:
         return 2
     import dataclasses
     check_variant(args.variant)
+    _positive("--seed", args.seed, 0)
     cfg = load_train_config(args.config) if args.config else None
     if args.envs is not None:
         if args.envs < 1:

@@ -6,7 +6,8 @@
   legend; a second panel zooms on the final belief so the particles are not hidden under the estimate's marker.
   ``fieldste demo`` and ``fieldste replay LOG --png FILE`` build it from a mission log (mission/replay.py).
 - :func:`save_evaluation_png` draws ``fieldste evaluate`` summaries: success rate with its 95 % Wilson interval
-  and mean travel distance with its 95 % normal-approximation interval per policy, the histogram of steps and of final error.
+  and mean travel distance with its 95 % normal-approximation interval per policy, the histogram of steps and of
+  final error.
 - :func:`new_figure` / :func:`save_png` are the two primitives the monitor's map uses too.
 
 Every figure is a ``matplotlib.figure.Figure`` with its own Agg canvas (no pyplot, no global state), so drawing

@@ -125,8 +125,8 @@ def learning_curve_figure(m: Dict[str, List[Optional[float]]], header: Dict[str,
                 ax.axvline(e, ls="--", lw=1.0, color=STAGE_STYLES.get(what, "0.5"), zorder=0,
                            label=f"{what} (episode {e:,.0f})")
         else:
-            ax.text(0.5, 0.5, empty_panel_note(key, header.get("curiosity")), ha="center", va="center", transform=ax.transAxes,
-                    fontsize=9, color="0.4")
+            ax.text(0.5, 0.5, empty_panel_note(key, header.get("curiosity")), ha="center", va="center",
+                    transform=ax.transAxes, fontsize=9, color="0.4")
             ax.set_xticks([])
             ax.set_yticks([])
         ax.set_title(title, fontsize=9)

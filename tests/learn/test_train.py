@@ -483,3 +483,8 @@ def test_export_says_what_it_wrote(trained, tmp_path):
     assert out.stdout.strip() == (f"fieldste export: wrote {tmp_path / 'm.onnx'}: the actor of a cig-sac run on lab "
                                   f"(seed 0, {_episodes(trained)} episodes); it reads feature layout 2 (37 inputs) "
                                   f"and writes a direction")
+
+
+def test_a_negative_training_seed_names_the_option():
+    out = _cli("train", "--env", "lab", "--seed", "-1", "--out", "unused-run", "--episodes", "1")
+    assert out.returncode == 2 and "--seed must be >= 0, got -1" in out.stderr and "Traceback" not in out.stderr

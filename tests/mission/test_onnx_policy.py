@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import math
-import warnings
 import subprocess
 import sys
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -399,6 +399,7 @@ def test_a_mission_config_may_allow_another_env(tmp_path):
 
 def test_a_model_of_an_env_not_embedded_without_its_geometry_is_checked_by_name_only(tmp_path):
     import dataclasses
+
     from fieldste.onnx_policy import model_geometry
     hall = dataclasses.replace(ENV, name="hall", area_m=(20.0, 12.0), step_m=1.0)
     assert model_geometry({"fieldste.env": "hall"}) == (None, None)
