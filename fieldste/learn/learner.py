@@ -45,14 +45,13 @@ class Learner:
         if threads not in (1, 2):
             raise ValueError(f"learner threads must be 1 or 2, got {threads}")
         self.agent = agent
-        self.threads = threads
         self._pool: Optional[ThreadPoolExecutor] = None
         if threads == 2:
             self._pool = ThreadPoolExecutor(1, thread_name_prefix="fieldste-learner",
                                             initializer=torch.set_num_threads, initargs=(1,))
         self._cond = threading.Condition()
-        self._stopped = False
-        self._stepped = 0   # actor steps taken in the current run of updates
+        self._stopped = False   # the main thread gave up on the current run of updates
+        self._stepped = 0       # actor steps taken in the current run of updates (reset by run)
 
     def __enter__(self) -> Learner:
         return self

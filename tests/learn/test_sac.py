@@ -391,3 +391,19 @@ def test_symmetry_augment_maps_each_row_by_one_symmetry_drawn_from_the_agents_st
     agent.augment_rng.set_state(state)
     again, _ = prepare(agent, raw)
     assert torch.equal(again.obs, b.obs)
+
+
+def test_the_reported_actor_loss_with_cloning_is_the_sac_term_plus_the_weighted_cloning_loss():
+    """``train/actor_loss`` is eq. 27's term (divided by mean |Q| when the recipe clones) plus ``bc_weight`` x
+    ``train/bc_loss``: the same agent and batch with a cloning weight of 0 give the first part alone."""
+    import copy
+    cfg = TrainConfig(hidden1=32, hidden2=16, batch_size=32, warmup_policy="infotaxis", bc_weight=5.0,
+                      bc_updates=100)
+    a = Agent(5, cfg, curiosity=False, seed=2)
+    b = copy.deepcopy(a)
+    batch, demo = _batch(32, 5, 0), _batch(32, 5, 1)
+    with_bc = sac_update(a, batch, demo, 3.0)
+    without = sac_update(b, batch, demo, 0.0)
+    assert with_bc["train/bc_loss"] > 0.0 and "train/bc_loss" not in without
+    assert with_bc["train/actor_loss"] == pytest.approx(without["train/actor_loss"] + 3.0 * with_bc["train/bc_loss"],
+                                                        rel=1e-6)
