@@ -295,7 +295,10 @@ def test_export_writes_the_averaged_actor_of_a_run_that_keeps_one(trained, tmp_p
     for which in ("average", "actor"):
         out = _cli("export", str(run / "checkpoint.pt"), "--out", str(tmp_path / f"{which}.onnx"), "--actor", which)
         assert out.returncode == 0, out.stderr
-        assert json.loads(out.stdout)["fieldste.actor"] == which
+        assert f": the {which} of a cig-sac run on lab" in out.stdout
+        meta = ort.InferenceSession(str(tmp_path / f"{which}.onnx"),
+                                    providers=["CPUExecutionProvider"]).get_modelmeta().custom_metadata_map
+        assert meta["fieldste.actor"] == which
         sess = ort.InferenceSession(str(tmp_path / f"{which}.onnx"), providers=["CPUExecutionProvider"])
         b = sess.run(None, {"obs": obs})[0]
         actor, _ = actor_from_checkpoint(run / "checkpoint.pt", which)
