@@ -278,29 +278,23 @@ def main(argv=None) -> int:
     if args.quick and (args.recipe or args.compare):
         p.error("--quick is for the default mode (part 1) only")
     torch.set_num_threads(1)
-    if args.recipe and args.parity:
-        if not args.old:
-            p.error("--parity needs --old DIR (a checkout of the old code)")
-        args.warmup = args.warmup if args.warmup != 5000 else 2048
-        res = parity(args)
-        print(f"{'metric':24s} {'old':>10s} {'new':>10s} {'|gap|':>10s} {'seed spread':>12s}  within")
-        for k, v in res["verdict"].items():
-            print(f"{k:24s} {v['old_mean']:10.4g} {v['new_mean']:10.4g} {v['gap']:10.3g} {v['seed_spread']:12.3g}  "
-                  f"{'yes' if v['within'] else 'NO'}")
-        if args.json:
-            Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-            Path(args.json).write_text(json.dumps(res, indent=1) + "\n")
-        return 0
     if args.recipe:
         if not args.old:
             p.error("--recipe needs --old DIR (a checkout of the old code)")
         args.warmup = args.warmup if args.warmup != 5000 else 2048
-        res = old_vs_new(args)
+        if args.parity:
+            res = parity(args)
+            print(f"{'metric':24s} {'old':>10s} {'new':>10s} {'|gap|':>10s} {'seed spread':>12s}  within")
+            for k, v in res["verdict"].items():
+                print(f"{k:24s} {v['old_mean']:10.4g} {v['new_mean']:10.4g} {v['gap']:10.3g} "
+                      f"{v['seed_spread']:12.3g}  {'yes' if v['within'] else 'NO'}")
+        else:
+            res = old_vs_new(args)
+            m = res["median_env_steps_per_s"]
+            print(f"{args.recipe} on {args.env}, {args.seconds:g} s each, warm-up {args.warmup} env-steps: "
+                  f"old {m['old']:.1f}, new {m['new']:.1f} env-steps/s after the warm-up, ratio {res['ratio']:.2f} x")
         res.update(machine=platform.machine(), python=platform.python_version(), torch=torch.__version__,
                    cpus=os.cpu_count())
-        m = res["median_env_steps_per_s"]
-        print(f"{args.recipe} on {args.env}, {args.seconds:g} s each, warm-up {args.warmup} env-steps: "
-              f"old {m['old']:.1f}, new {m['new']:.1f} env-steps/s after the warm-up, ratio {res['ratio']:.2f} x")
         if args.json:
             Path(args.json).parent.mkdir(parents=True, exist_ok=True)
             Path(args.json).write_text(json.dumps(res, indent=1) + "\n")
