@@ -26,6 +26,7 @@ Compiled with ``cache=True`` (the first process compiles, in seconds; later ones
 from __future__ import annotations
 
 import contextlib
+import functools
 import math
 import os
 from typing import Iterator, Optional
@@ -375,6 +376,33 @@ if AVAILABLE:
                 mean[b, k] = s1
                 second[b, k] = s2
         return mean, second
+
+
+def interruptible(kernel):
+    """``kernel`` with a Ctrl-C that lands while numba loads it from its cache (numba then raises a SystemError
+    whose cause is the KeyboardInterrupt) raised as the KeyboardInterrupt itself, so that the callers' interrupt
+    handling (an interrupted ``fieldste evaluate`` keeps its finished episodes) sees a Ctrl-C, not a crash."""
+
+    @functools.wraps(kernel)
+    def call(*args):
+        try:
+            return kernel(*args)
+        except SystemError as exc:
+            cause = exc.__cause__ or exc.__context__
+            while cause is not None:
+                if isinstance(cause, KeyboardInterrupt):
+                    raise KeyboardInterrupt() from exc
+                cause = cause.__cause__ or cause.__context__
+            raise
+    call.kernel = kernel
+    return call
+
+
+if AVAILABLE:   # the entry points the callers use (em_step stays bare: em_steps calls it inside compiled code)
+    mh_sweep = interruptible(mh_sweep)
+    binned_information = interruptible(binned_information)
+    em_steps = interruptible(em_steps)
+    lookahead_moments = interruptible(lookahead_moments)
 
 
 def ndtr_upper_one() -> float:

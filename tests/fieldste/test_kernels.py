@@ -314,3 +314,25 @@ def test_a_scipy_without_the_bound_functions_falls_back_to_numpy_unless_numba_is
     assert kernels._load_numba("auto") is None
     with pytest.raises(ImportError, match="does not export"):
         kernels._load_numba("numba")
+
+
+def test_a_ctrl_c_while_numba_loads_a_kernel_is_a_ctrl_c():
+    """numba turns a KeyboardInterrupt that lands while it unpickles a cached kernel into a SystemError; the kernels'
+    entry points raise the KeyboardInterrupt instead (an interrupted evaluate then keeps its episodes), leave other
+    SystemErrors alone and pass results through."""
+    def loading(*_):
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as exc:
+            raise SystemError("CPUDispatcher(...) returned a result with an exception set") from exc
+
+    def other(*_):
+        raise SystemError("something else")
+    with pytest.raises(KeyboardInterrupt):
+        kernels.interruptible(loading)(1, 2)
+    with pytest.raises(SystemError, match="something else"):
+        kernels.interruptible(other)()
+    assert kernels.interruptible(lambda a, b: a + b)(2, 3) == 5
+    if kernels.AVAILABLE:
+        for name in ("mh_sweep", "binned_information", "em_steps", "lookahead_moments"):
+            assert getattr(kernels, name).kernel is not None, name
