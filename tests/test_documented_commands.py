@@ -57,7 +57,8 @@ NOT_RUN = {
 }
 """Documented commands that no test here runs, and why."""
 
-SLOW = {"fieldste demo --hil": "about a minute in real time (deploy/sim.yaml's --hil example runs by default)"}
+SLOW = {"fieldste demo --hil": "about a minute in real time",
+        "fieldste demo --config deploy/sim.yaml --hil --seed 50": "about a minute in real time (13 steps, 60.1 s)"}
 """Documented commands run only with ``-m slow``."""
 
 PREREQUISITE = {"runs/.../mission.jsonl": "fieldste demo",
