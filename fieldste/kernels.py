@@ -33,6 +33,8 @@ from typing import Iterator, Optional
 
 import numpy as np
 
+from fieldste.plume import MIN_DISTANCE_M  # eq. 1's distance floor: a compile-time constant in the kernels
+
 ENV_VAR = "FIELDSTE_KERNELS"
 MODES = ("auto", "numpy", "numba")
 SCIPY_FUNCTIONS = ("__pyx_fuse_1ndtr", "__pyx_fuse_1log_ndtr")
@@ -96,7 +98,6 @@ def using(name: str) -> Iterator[None]:
 
 
 HALF_LOG_2PI = 0.5 * np.log(2.0 * np.pi)
-MIN_DISTANCE_M = 0.1       # fieldste.plume.MIN_DISTANCE_M (a test checks they agree)
 LOG_ZERO_FLOOR = 1e-300    # fieldste.information._xlogx's floor
 
 if AVAILABLE:

@@ -23,7 +23,7 @@ from typing import Callable, Dict, List, Optional, Sequence, Tuple, Union
 import torch
 
 from fieldste.learn.replay import Batch
-from fieldste.learn.sac import Agent, _Pending, actor_critic_step, bc_gradients, curiosity_step, prepare
+from fieldste.learn.sac import Agent, _Pending, actor_critic_step, bc_gradients, curiosity_step, prepare, sac_update
 
 Rows = Union[Batch, Callable[[], Batch]]
 """A minibatch, or a zero-argument callable that gathers it (``functools.partial(buffer.take, idx)``)."""
@@ -89,7 +89,6 @@ class Learner:
         ``batch`` and ``demo`` are Batches or zero-argument callables returning one (the side thread gathers the
         rows then). Returns each update's metrics."""
         if self._pool is None:
-            from fieldste.learn.sac import sac_update
             return [sac_update(self.agent, _rows(b), _rows(d), w) for b, d, w in work]
         agent = self.agent
         jobs = []
