@@ -25,7 +25,8 @@ from fieldste.learn.config import TrainConfig, variant_reward
 
 COLLECTOR_NICE = 10
 """The collector process's niceness: it needs a fraction of a core per chunk, and the learner's two threads are the
-bottleneck (bench/bench_train.py: 200-207 against 179-203 env-steps/s at the default priority, interleaved runs)."""
+bottleneck, so it takes the time they leave (in exploratory interleaved runs a gain of a few per cent, within the
+machine's noise; ``bench/bench_train.py --recipe`` measures the whole)."""
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
 WRAPPED_LOG_STD_MAX = 0.4   # fieldste.learn.nets.WRAPPED_LOG_STD_MAX (this module runs without torch)
 
